@@ -1,0 +1,1 @@
+"""Geometry core: rotations, similarity fitting, RANSAC, ICP, cameras, boxes and symmetries."""
