@@ -1,0 +1,125 @@
+"""What every benchmark shares: machine description, robust timing, and the report format.
+
+Each benchmark prints a markdown table and writes a JSON beside it in benchmarks/results/ holding
+the machine (CPU model, core count, GPU), library versions, and every figure as the median of
+several repetitions after a warm-up.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+_LIBRARIES = ("torch", "numpy", "scipy", "open3d", "opencv-python-headless", "pyrender", "trimesh",
+              "roma", "lightning")
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, core count, GPU (if any) and library versions of this run."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    gpu = None
+    try:
+        import torch
+
+        if torch.cuda.is_available():
+            gpu = torch.cuda.get_device_name(0)
+        threads = torch.get_num_threads()
+    except ImportError:
+        threads = None
+    versions = {}
+    for lib in _LIBRARIES:
+        try:
+            versions[lib] = metadata.version(lib)
+        except metadata.PackageNotFoundError:
+            versions[lib] = None
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "torch_threads": threads,
+        "gpu": gpu,
+        "python": platform.python_version(),
+        "versions": versions,
+    }
+
+
+def time_call(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None) -> float:
+    """Median wall time of ``fn()`` in seconds over ``repeats`` runs after ``warmup`` runs.
+
+    Args:
+        fn: the work to time; its result is discarded.
+        repeats: timed repetitions (the median is robust to a stray slow run).
+        warmup: untimed runs first (caches, lazy initialisation, JIT).
+        sync: called after each run before the clock stops (e.g. torch.cuda.synchronize).
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats: expected >= 1, got {repeats}")
+    for _ in range(warmup):
+        fn()
+        if sync is not None:
+            sync()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        if sync is not None:
+            sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A markdown table; floats are printed with 4 significant digits."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def write_report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], **extra: Any) -> Path:
+    """Print the table and write benchmarks/results/<name>.json (atomically).
+
+    Args:
+        name: the benchmark's name, also the JSON's file name.
+        columns: column headers.
+        rows: one sequence per row, in column order.
+        extra: more JSON-serialisable fields (settings, notes).
+
+    Returns:
+        the path of the JSON file.
+    """
+    table = markdown_table(columns, rows)
+    print(f"\n## {name}\n\n{table}\n")
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    path = RESULTS_DIR / f"{name}.json"
+    payload = {
+        "name": name,
+        "machine": machine_info(),
+        "columns": list(columns),
+        "rows": [list(r) for r in rows],
+        "table": table,
+        **extra,
+    }
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(payload, indent=2, default=str))
+    os.replace(tmp, path)
+    return path
