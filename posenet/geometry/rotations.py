@@ -1,0 +1,298 @@
+"""Rotation representations, rotation distances and uniform sampling on SO(3).
+
+The five representations a rotation head can regress are converted to and from rotation
+matrices by :func:`to_matrix` and :func:`from_matrix`; their names and dimensions are
+:data:`REPRESENTATIONS`. Conversions delegate to roma where it has the function.
+
+Convention:
+    Rotation matrices act on column vectors (``x' = R x``). The representations are
+
+    - ``"euler"``: extrinsic x-y-z angles in radians, as scipy's ``Rotation.from_euler("xyz")``
+      (first about the fixed x axis, then y, then z: ``R = Rz @ Ry @ Rx``);
+    - ``"axis_angle"``: the rotation vector (unit axis times angle), as scipy's ``as_rotvec``;
+    - ``"quaternion"``: scalar-last ``(x, y, z, w)``, as scipy and roma;
+    - ``"rot6d"``: the first two columns of ``R``, ``[R[:, 0], R[:, 1]]`` (Zhou et al. 2019;
+      PyTorch3D uses rows instead), mapped back by Gram-Schmidt;
+    - ``"rot9d"``: ``R`` flattened row-major, mapped back by the SVD projection onto SO(3) with
+      the determinant correction (Levinson et al. 2020), whose backward pass stays finite when
+      singular values coincide.
+"""
+
+from __future__ import annotations
+
+import roma
+import torch
+from torch import Tensor
+
+__all__ = [
+    "REPRESENTATIONS",
+    "chordal_distance",
+    "from_matrix",
+    "geodesic_distance",
+    "random_rotations",
+    "rotation_angle",
+    "to_matrix",
+]
+
+REPRESENTATIONS: dict[str, int] = {
+    "euler": 3,
+    "axis_angle": 3,
+    "quaternion": 4,
+    "rot6d": 6,
+    "rot9d": 9,
+}
+
+# Relative size below which the two 6D vectors count as parallel and a 9D matrix as rank < 2,
+# in units of the dtype's machine epsilon: well above rounding noise, far below real outputs.
+_RANK_RTOL_EPS = 100.0
+
+
+def _check_representation(representation: str) -> int:
+    if representation not in REPRESENTATIONS:
+        valid = ", ".join(repr(name) for name in REPRESENTATIONS)
+        raise ValueError(f"representation: expected one of {valid}, got {representation!r}")
+    return REPRESENTATIONS[representation]
+
+
+def _check_float_tensor(x: Tensor, name: str) -> None:
+    if not isinstance(x, Tensor):
+        raise ValueError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if not x.is_floating_point():
+        raise ValueError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
+    if not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name}: expected finite values, got NaN or inf")
+
+
+def _check_matrix(R: Tensor, name: str) -> None:
+    _check_float_tensor(R, name)
+    if R.dim() < 2 or R.shape[-2:] != (3, 3):
+        raise ValueError(f"{name}: expected shape (..., 3, 3), got {tuple(R.shape)}")
+
+
+def _check_rotation(R: Tensor, name: str) -> None:
+    _check_matrix(R, name)
+    # Loose enough for float32 matrices cast to float64 after a few products.
+    atol = 1e-5 if R.dtype == torch.float64 else 1e-3
+    eye = torch.eye(3, dtype=R.dtype, device=R.device)
+    error = (R.transpose(-1, -2) @ R - eye).abs().amax(dim=(-1, -2))
+    if bool((error > atol).any()):
+        raise ValueError(
+            f"{name}: expected rotation matrices (R^T R = I within {atol}), got a deviation of "
+            f"{float(error.max()):.3g}"
+        )
+    if bool((torch.linalg.det(R) <= 0).any()):
+        raise ValueError(f"{name}: expected rotation matrices, got a reflection (det <= 0)")
+
+
+def to_matrix(x: Tensor, representation: str) -> Tensor:
+    """Map a raw network output in the given representation to a rotation matrix.
+
+    Unnormalised outputs are accepted: any non-zero 4-vector for ``"quaternion"``, any 6-vector
+    whose two 3-vectors are not parallel for ``"rot6d"``, any 9-vector whose 3x3 matrix has
+    rank at least 2 for ``"rot9d"`` (the projection onto SO(3) is then unique). Every mapping
+    is differentiable; ``"rot9d"`` uses ``roma.special_procrustes``, whose backward pass is
+    finite at an exact rotation.
+
+    Args:
+        x: encodings, shape (..., D) with D = ``REPRESENTATIONS[representation]``.
+        representation: one of ``"euler"``, ``"axis_angle"``, ``"quaternion"``, ``"rot6d"``,
+            ``"rot9d"``.
+
+    Returns:
+        rotation matrices, shape (..., 3, 3), same dtype and device as ``x``.
+
+    Raises:
+        ValueError: unknown representation (the message lists the valid names), wrong last
+            dimension, NaN or inf, a zero quaternion, parallel 6D vectors, a 9D matrix of rank
+            below 2.
+
+    Convention:
+        See the module docstring; rot6d is columns, rot9d is row-major.
+
+    Example:
+        >>> to_matrix(torch.tensor([0.0, 0.0, 0.0, 2.0]), "quaternion")
+        tensor([[1., 0., 0.],
+                [0., 1., 0.],
+                [0., 0., 1.]])
+    """
+    dim = _check_representation(representation)
+    _check_float_tensor(x, "x")
+    if x.dim() < 1 or x.shape[-1] != dim:
+        raise ValueError(
+            f"x: expected shape (..., {dim}) for representation {representation!r}, "
+            f"got {tuple(x.shape)}"
+        )
+    rtol = _RANK_RTOL_EPS * torch.finfo(x.dtype).eps
+    if representation == "euler":
+        return roma.euler_to_rotmat("xyz", x)
+    if representation == "axis_angle":
+        return roma.rotvec_to_rotmat(x)
+    if representation == "quaternion":
+        norm = torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+        if bool((norm <= 0).any()):
+            raise ValueError("x: expected non-zero quaternions, got a zero 4-vector")
+        return roma.unitquat_to_rotmat(x / norm)
+    if representation == "rot6d":
+        columns = x.unflatten(-1, (2, 3))
+        first, second = columns.unbind(-2)
+        cross = torch.linalg.vector_norm(torch.linalg.cross(first, second), dim=-1)
+        scale = torch.linalg.vector_norm(first, dim=-1) * torch.linalg.vector_norm(second, dim=-1)
+        if bool((cross <= rtol * scale).any()):
+            raise ValueError("x: expected two non-parallel, non-zero 3-vectors, got a degenerate 6D input")
+        return roma.special_gramschmidt(columns.transpose(-1, -2))
+    M = x.unflatten(-1, (3, 3))
+    # The cofactors (cross products of rows) have norm ~ s1 * s2: zero iff rank(M) < 2.
+    r0, r1, r2 = M.unbind(-2)
+    cofactors = torch.stack(
+        [torch.linalg.cross(r1, r2), torch.linalg.cross(r2, r0), torch.linalg.cross(r0, r1)], dim=-2
+    )
+    cofactor_norm = torch.linalg.matrix_norm(cofactors)
+    if bool((cofactor_norm <= rtol * torch.linalg.matrix_norm(M) ** 2).any()):
+        raise ValueError("x: expected a 9D input whose 3x3 matrix has rank >= 2, got rank < 2")
+    return roma.special_procrustes(M)
+
+
+def _canonical_quaternion(q: Tensor) -> Tensor:
+    x, y, z, w = q.unbind(-1)
+    # Of q and -q keep the one with w > 0; at w == 0 the first non-zero of x, y, z is positive.
+    flip = (w < 0) | (
+        (w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0)))))
+    )
+    return torch.where(flip[..., None], -q, q)
+
+
+def from_matrix(R: Tensor, representation: str) -> Tensor:
+    """The encoding of rotation matrices in the given representation.
+
+    Args:
+        R: rotation matrices, shape (..., 3, 3).
+        representation: one of ``"euler"``, ``"axis_angle"``, ``"quaternion"``, ``"rot6d"``,
+            ``"rot9d"``.
+
+    Returns:
+        encodings, shape (..., D) with D = ``REPRESENTATIONS[representation]``.
+
+    Raises:
+        ValueError: unknown representation, wrong shape, NaN or inf, or ``R`` not a rotation
+            (``R^T R`` off the identity by more than 1e-3, 1e-5 in float64, or det <= 0).
+
+    Convention:
+        - quaternion: ``(x, y, z, w)`` with the canonical sign ``w >= 0``; at ``w == 0`` (an
+          angle of pi) the first non-zero of ``x, y, z`` is positive, as scipy's
+          ``as_quat(canonical=True)``.
+        - axis_angle: the angle is in [0, pi]; at pi the axis follows the quaternion's sign.
+        - euler: equal to scipy's ``as_euler("xyz")``, angles in (-pi, pi], the second in
+          [-pi/2, pi/2]; at gimbal lock the third angle is 0, as scipy does.
+    """
+    _check_representation(representation)
+    _check_rotation(R, "R")
+    if representation == "euler":
+        return roma.rotmat_to_euler("xyz", R)
+    if representation == "rot6d":
+        return R[..., :, :2].transpose(-1, -2).flatten(-2)
+    if representation == "rot9d":
+        return R.flatten(-2)
+    q = _canonical_quaternion(roma.rotmat_to_unitquat(R))
+    if representation == "quaternion":
+        return q
+    # q already has w >= 0; roma's shortest-arc flip would negate the axis at exactly pi.
+    return roma.unitquat_to_rotvec(q, shortest_arc=False)
+
+
+def _angle_of(Q: Tensor) -> Tensor:
+    # From the unit quaternion (Markley's method is accurate everywhere): 2 atan2(|v|, |w|)
+    # keeps full precision near 0 and pi, and its gradient is finite at both.
+    q = roma.rotmat_to_unitquat(Q)
+    return 2.0 * torch.atan2(torch.linalg.vector_norm(q[..., :3], dim=-1), q[..., 3].abs())
+
+
+def geodesic_distance(R1: Tensor, R2: Tensor) -> Tensor:
+    """The angle of the relative rotation ``R1^T R2``, in radians.
+
+    Computed from the unit quaternion of ``R1^T R2`` as ``2 atan2(|q_xyz|, |q_w|)``, which is
+    accurate to machine precision near 0 and near pi (unlike ``acos((tr - 1) / 2)``), and whose
+    gradient is finite everywhere, including at 0 and pi (where it is a subgradient).
+
+    Args:
+        R1: rotation matrices, shape (..., 3, 3).
+        R2: rotation matrices, shape (..., 3, 3), broadcastable with ``R1``.
+
+    Returns:
+        angles in [0, pi], shape (...) (the broadcast batch shape).
+
+    Raises:
+        ValueError: wrong shapes, NaN or inf.
+
+    Example:
+        >>> R = to_matrix(torch.tensor([0.0, 0.0, 0.5]), "axis_angle")
+        >>> geodesic_distance(torch.eye(3), R)
+        tensor(0.5000)
+    """
+    _check_matrix(R1, "R1")
+    _check_matrix(R2, "R2")
+    return _angle_of(R1.transpose(-1, -2) @ R2)
+
+
+def rotation_angle(R: Tensor) -> Tensor:
+    """The angle of rotations, in radians, computed as stably as :func:`geodesic_distance`.
+
+    Args:
+        R: rotation matrices, shape (..., 3, 3).
+
+    Returns:
+        angles in [0, pi], shape (...).
+
+    Raises:
+        ValueError: wrong shape, NaN or inf.
+    """
+    _check_matrix(R, "R")
+    return _angle_of(R)
+
+
+def chordal_distance(R1: Tensor, R2: Tensor) -> Tensor:
+    """The Frobenius norm of ``R1 - R2``, equal to ``2 sqrt(2) sin(angle / 2)`` for rotations.
+
+    Args:
+        R1: rotation matrices, shape (..., 3, 3).
+        R2: rotation matrices, shape (..., 3, 3), broadcastable with ``R1``.
+
+    Returns:
+        distances in [0, 2 sqrt(2)], shape (...).
+
+    Raises:
+        ValueError: wrong shapes, NaN or inf.
+    """
+    _check_matrix(R1, "R1")
+    _check_matrix(R2, "R2")
+    return torch.linalg.matrix_norm(R1 - R2)
+
+
+def random_rotations(
+    size: int | tuple[int, ...] = (),
+    generator: torch.Generator | None = None,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
+) -> Tensor:
+    """Rotation matrices drawn uniformly (from the Haar measure) on SO(3).
+
+    Uses Shoemake's uniform unit quaternions (``roma.random_rotmat``). The angle of a uniform
+    rotation is not uniform: its density is ``(1 - cos a) / pi`` on [0, pi], mean about 126.5 deg.
+
+    Args:
+        size: batch shape, an int ``n`` for (n,) or a tuple (``()`` for one rotation).
+        generator: random number generator; the same generator state gives the same rotations.
+        dtype: floating-point dtype of the result.
+        device: device of the result (the generator must live on it).
+
+    Returns:
+        rotation matrices, shape (*size, 3, 3).
+
+    Raises:
+        ValueError: negative sizes or a non-floating dtype.
+    """
+    shape = (size,) if isinstance(size, int) else tuple(size)
+    if any(not isinstance(n, int) or n < 0 for n in shape):
+        raise ValueError(f"size: expected non-negative ints, got {size!r}")
+    if not dtype.is_floating_point:
+        raise ValueError(f"dtype: expected a floating-point dtype, got {dtype}")
+    return roma.random_rotmat(shape, dtype=dtype, device=device, generator=generator)
