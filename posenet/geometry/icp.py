@@ -1,0 +1,683 @@
+"""Iterative closest point: point-to-point, point-to-plane and generalized ICP, batched.
+
+:func:`icp` refines the rigid transform that maps a source cloud onto a target cloud. It runs
+either a torch implementation, batched over many clouds at once (``backend="torch"``), or open3d's
+``open3d.pipelines.registration`` on the same inputs (``backend="open3d"``), and both return an
+:class:`IcpResult`.
+
+Each iteration pairs every source point with its nearest target point (a KD-tree per target on
+the CPU, chunked brute force on GPUs, see :mod:`posenet.geometry.neighbors`), drops pairs farther
+apart than ``max_correspondence_distance`` and solves for an update of the transform:
+
+- ``point_to_point``: the rigid transform minimising ``sum |R p + t - q|^2`` (Kabsch, Besl and
+  McKay 1992), in closed form by SVD.
+- ``point_to_plane``: ``sum ((R p + t - q) . n_q)^2`` (Chen and Medioni 1992), linearised in
+  the rotation and solved as 6x6 normal equations. Target normals are estimated when not given.
+- ``plane_to_plane``: generalized ICP (Segal, Haehnel and Thrun 2009). Every point carries the
+  covariance of a plane, ``C = I - (1 - epsilon) n n^T`` (eigenvalues ``(epsilon, 1, 1)``, with the
+  small one along the normal, as open3d), and the update minimises
+  ``sum d^T (C_q + R C_p R^T)^-1 d`` with ``d = R p + t - q`` by one Gauss-Newton step on se(3).
+
+Convention:
+    ``transform`` is a 4x4 ``[R t; 0 1]`` mapping source points onto the target:
+    ``x_target ~ R x_source + t``. The metrics follow open3d: ``fitness`` is the share of valid
+    source points paired within ``max_correspondence_distance`` and ``rmse`` the root mean square
+    distance of those pairs (0 where there are none), both at the final transform. Iteration
+    stops, as open3d's ``ICPConvergenceCriteria``, once both fitness and rmse change by less than
+    ``tolerance`` in one iteration (open3d calls the thresholds relative_fitness and relative_rmse
+    but compares absolute changes; so does posenet, so that both backends stop together).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import roma
+import torch
+from torch import Tensor
+
+from posenet.geometry.neighbors import (
+    DEFAULT_CHUNK_ELEMENTS,
+    NearestNeighbors,
+    knn,
+    resolve_neighbor_search,
+)
+
+__all__ = ["ICP_BACKENDS", "ICP_METHODS", "IcpResult", "estimate_normals", "icp"]
+
+ICP_METHODS = ("point_to_point", "point_to_plane", "plane_to_plane")
+ICP_BACKENDS = ("torch", "open3d")
+
+# Points a cloud needs, and pairs an update needs: a rigid fit is fixed by 3 points, while each
+# point-to-plane pair constrains one of the 6 degrees of freedom only.
+_MIN_POINTS = {"point_to_point": 3, "point_to_plane": 6, "plane_to_plane": 3}
+# Directions of the 6x6 normal equations weaker than this share of the strongest are left
+# unchanged (pseudo-inverse): a rotationally symmetric object (can, bottle, bowl) does not
+# constrain the rotation about its axis, and a plain solve would spin it at random.
+_RELATIVE_EIGENVALUE_FLOOR = 1e-10
+# How far init may be from a rigid transform (float32 compositions drift by about 1e-6).
+_RIGID_TOLERANCE = 1e-4
+
+CloudInput = Tensor | np.ndarray | Sequence[Tensor | np.ndarray]
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """The outcome of :func:`icp`, one entry per cloud pair.
+
+    Attributes:
+        transform: rigid transforms mapping source onto target, shape (..., 4, 4).
+        rmse: root mean square distance of the kept pairs at ``transform``, metres, shape (...).
+        fitness: share of valid source points with a pair within the max distance, shape (...).
+        iterations: number of updates applied, shape (...), int64.
+        converged: True where the stop criterion was met within ``max_iterations``; False where
+            the iteration limit was reached or an update could not be computed because too few
+            pairs were within the max distance (check ``fitness``), shape (...), bool.
+    """
+
+    transform: Tensor
+    rmse: Tensor
+    fitness: Tensor
+    iterations: Tensor
+    converged: Tensor
+
+
+def _to_tensor(name: str, value: Tensor | np.ndarray, device: torch.device | None) -> Tensor:
+    if isinstance(value, np.ndarray):
+        value = torch.from_numpy(value)
+    if not isinstance(value, Tensor):
+        raise ValueError(f"{name}: expected a tensor or numpy array, got {type(value).__name__}")
+    return value if device is None else value.to(device)
+
+
+def _batch_clouds(
+    name: str, value: CloudInput, mask: Tensor | None, device: torch.device | None
+) -> tuple[Tensor, Tensor]:
+    """Points (..., N, 3) and a valid mask (..., N); a sequence of clouds is padded to (B, N, 3)."""
+    if isinstance(value, Sequence):
+        clouds = [_to_tensor(f"{name}[{i}]", c, device) for i, c in enumerate(value)]
+        if not clouds:
+            raise ValueError(f"{name}: expected at least one cloud, got an empty sequence")
+        for i, cloud in enumerate(clouds):
+            if cloud.ndim != 2 or cloud.shape[-1] != 3:
+                raise ValueError(f"{name}[{i}]: expected shape (N, 3), got {tuple(cloud.shape)}")
+        if mask is not None:
+            raise ValueError(f"{name}_mask: not accepted with a sequence of clouds (pad instead)")
+        size = max(c.shape[0] for c in clouds)
+        dtype = clouds[0].dtype
+        points = torch.zeros(len(clouds), size, 3, dtype=dtype, device=clouds[0].device)
+        valid = torch.zeros(len(clouds), size, dtype=torch.bool, device=clouds[0].device)
+        for i, cloud in enumerate(clouds):
+            points[i, : cloud.shape[0]] = cloud.to(dtype=dtype, device=points.device)
+            valid[i, : cloud.shape[0]] = True
+        return points, valid
+    points = _to_tensor(name, value, device)
+    if points.ndim < 2 or points.shape[-1] != 3:
+        raise ValueError(f"{name}: expected shape (..., N, 3), got {tuple(points.shape)}")
+    if mask is None:
+        return points, torch.ones(points.shape[:-1], dtype=torch.bool, device=points.device)
+    mask = _to_tensor(f"{name}_mask", mask, points.device)
+    if mask.dtype != torch.bool or mask.shape != points.shape[:-1]:
+        raise ValueError(
+            f"{name}_mask: expected a bool tensor of shape {tuple(points.shape[:-1])}, "
+            f"got {mask.dtype} {tuple(mask.shape)}"
+        )
+    return points, mask
+
+
+def _check_floating(name: str, points: Tensor) -> None:
+    if not points.is_floating_point():
+        raise ValueError(f"{name}: expected floating point values, got {points.dtype}")
+
+
+def _check_finite(name: str, points: Tensor, valid: Tensor) -> None:
+    bad = ~torch.isfinite(points).all(-1) & valid
+    if bad.any():
+        raise ValueError(f"{name}: contains NaN or infinite values ({int(bad.sum())} points)")
+
+
+def _check_counts(name: str, valid: Tensor, minimum: int, method: str) -> None:
+    counts = valid.sum(-1).reshape(-1)
+    if counts.numel() == 0:
+        raise ValueError(f"{name}: expected at least one cloud, got an empty batch")
+    low = int(counts.argmin())
+    if int(counts[low]) < minimum:
+        raise ValueError(
+            f"{name}: {method} needs at least {minimum} valid points per cloud, "
+            f"cloud {low} has {int(counts[low])}"
+        )
+
+
+def _unit_normals(name: str, normals: Tensor, valid: Tensor) -> Tensor:
+    _check_finite(name, normals, valid)
+    norm = torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
+    if ((norm[..., 0] < 1e-12) & valid).any():
+        raise ValueError(f"{name}: contains zero-length normals")
+    return torch.where(valid.unsqueeze(-1), normals / norm.clamp(min=1e-12), 0.0)
+
+
+def _check_init(init: Tensor) -> None:
+    if init.ndim < 2 or init.shape[-2:] != (4, 4):
+        raise ValueError(f"init: expected shape (..., 4, 4), got {tuple(init.shape)}")
+    if not torch.isfinite(init).all():
+        raise ValueError("init: contains NaN or infinite values")
+    rotation = init[..., :3, :3].double()
+    bottom = init[..., 3, :].double()
+    expected_bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64, device=init.device)
+    identity = torch.eye(3, dtype=torch.float64, device=init.device)
+    orthogonality = (rotation.transpose(-1, -2) @ rotation - identity).abs().amax(dim=(-1, -2))
+    if (
+        (bottom - expected_bottom).abs().amax() > _RIGID_TOLERANCE
+        or orthogonality.amax() > _RIGID_TOLERANCE
+        or (torch.linalg.det(rotation) <= 0).any()
+    ):
+        raise ValueError(
+            "init: expected rigid transforms [R t; 0 1] with R a rotation (orthonormal, det +1), "
+            f"got rotation orthogonality error {float(orthogonality.amax()):.3g} and bottom rows "
+            f"up to {float((bottom - expected_bottom).abs().amax()):.3g} from [0 0 0 1]"
+        )
+
+
+def estimate_normals(
+    points: Tensor,
+    k: int = 20,
+    mask: Tensor | None = None,
+    neighbor_search: str = "auto",
+) -> Tensor:
+    """Unit surface normals by principal component analysis of the ``k`` nearest neighbours.
+
+    The normal of a point is the eigenvector of the smallest eigenvalue of the covariance of its
+    ``k`` nearest neighbours (itself included), as open3d's ``estimate_normals`` with
+    ``KDTreeSearchParamKNN(k)``.
+
+    Args:
+        points: clouds, shape (..., N, 3).
+        k: neighbourhood size, at least 3; clouds with fewer valid points use all of them.
+        mask: valid points, shape (..., N), bool; None means all points are valid. Masked
+            points get a zero normal.
+        neighbor_search: ``"auto"``, ``"kdtree"`` or ``"brute_force"``.
+
+    Returns:
+        Unit normals, shape (..., N, 3), in the dtype of ``points``.
+
+    Convention:
+        The sign of each normal is arbitrary (normals are not oriented): point-to-plane distances
+        and plane covariances do not depend on it.
+    """
+    if not isinstance(points, Tensor):
+        raise ValueError(f"points: expected a tensor, got {type(points).__name__}")
+    points, valid = _batch_clouds("points", points, mask, None)
+    _check_floating("points", points)
+    _check_finite("points", points, valid)
+    if int(k) < 3:
+        raise ValueError(f"k: expected at least 3 neighbours, got {k}")
+    _check_counts("points", valid, 3, "normal estimation")
+    _, index = knn(points, min(int(k), points.shape[-2]), valid, neighbor_search)
+    found = (index >= 0).unsqueeze(-1)
+    flat = points.reshape(-1, points.shape[-2], 3)
+    batch = torch.arange(flat.shape[0], device=points.device).view(-1, 1, 1)
+    neighbours = flat[batch, index.reshape(flat.shape[0], -1, index.shape[-1]).clamp(min=0)]
+    # Offsets from the query point are small, so the covariance keeps its precision in float32.
+    offsets = (neighbours.reshape(*index.shape, 3) - points.unsqueeze(-2)) * found
+    count = found.sum(-2).clamp(min=1)
+    mean = offsets.sum(-2) / count
+    scatter = torch.einsum("...ki,...kj->...ij", offsets, offsets) / count.unsqueeze(-1)
+    covariance = scatter.double() - mean.double().unsqueeze(-1) * mean.double().unsqueeze(-2)
+    _, eigenvectors = torch.linalg.eigh(covariance)
+    normals = eigenvectors[..., 0].to(points.dtype)
+    return normals * valid.unsqueeze(-1)
+
+
+def _plane_covariances(normals: Tensor, epsilon: float) -> Tensor:
+    """``I - (1 - epsilon) n n^T``: the covariance of a plane with normal n, shape (..., 3, 3)."""
+    identity = torch.eye(3, dtype=normals.dtype, device=normals.device)
+    return identity - (1.0 - epsilon) * normals.unsqueeze(-1) * normals.unsqueeze(-2)
+
+
+def _skew(vectors: Tensor) -> Tensor:
+    x, y, z = vectors.unbind(-1)
+    zero = torch.zeros_like(x)
+    rows = (zero, -z, y, z, zero, -x, -y, x, zero)
+    return torch.stack(rows, dim=-1).reshape(*vectors.shape, 3)
+
+
+def _rigid_from_twist(twist: Tensor) -> Tensor:
+    """``[exp([w]x) v; 0 1]`` from a twist ``(w, v)`` of shape (..., 6)."""
+    transform = torch.zeros(*twist.shape[:-1], 4, 4, dtype=twist.dtype, device=twist.device)
+    transform[..., :3, :3] = roma.rotvec_to_rotmat(twist[..., :3])
+    transform[..., :3, 3] = twist[..., 3:]
+    transform[..., 3, 3] = 1.0
+    return transform
+
+
+def _solve_twist(hessian: Tensor, gradient: Tensor) -> Tensor:
+    """The least-norm twist solving ``hessian x = -gradient``, shapes (A, 6, 6), (A, 6)."""
+    eigenvalues, eigenvectors = torch.linalg.eigh(hessian)
+    floor = _RELATIVE_EIGENVALUE_FLOOR * eigenvalues[..., -1:].clamp(min=0.0)
+    inverse = torch.where(eigenvalues > floor, 1.0 / eigenvalues.clamp(min=1e-300), 0.0)
+    along = (eigenvectors.transpose(-1, -2) @ gradient.unsqueeze(-1)).squeeze(-1)
+    return -(eigenvectors @ (inverse * along).unsqueeze(-1)).squeeze(-1)
+
+
+def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
+    """Rigid transform minimising the weighted ``sum w |R p + t - q|^2``, shape (A, 4, 4)."""
+    total = weights.sum(-1, keepdim=True).unsqueeze(-1)
+    centre_p = (weights.unsqueeze(-1) * moved).sum(-2, keepdim=True) / total
+    centre_q = (weights.unsqueeze(-1) * matched).sum(-2, keepdim=True) / total
+    cross = ((moved - centre_p) * weights.unsqueeze(-1)).transpose(-1, -2) @ (matched - centre_q)
+    u, _, vh = torch.linalg.svd(cross)
+    # The reflection fix: flip the weakest axis when the best orthogonal map is improper.
+    flip = torch.ones(*cross.shape[:-2], 3, dtype=cross.dtype, device=cross.device)
+    improper = torch.linalg.det(vh.transpose(-1, -2) @ u.transpose(-1, -2)) < 0
+    flip[..., 2] = torch.where(improper, -1.0, 1.0)
+    rotation = vh.transpose(-1, -2) @ (flip.unsqueeze(-1) * u.transpose(-1, -2))
+    transform = torch.zeros(*cross.shape[:-2], 4, 4, dtype=cross.dtype, device=cross.device)
+    transform[..., :3, :3] = rotation
+    transform[..., :3, 3] = (centre_q - centre_p @ rotation.transpose(-1, -2)).squeeze(-2)
+    transform[..., 3, 3] = 1.0
+    return transform
+
+
+def _point_to_plane_update(
+    moved: Tensor, matched: Tensor, normals: Tensor, weights: Tensor
+) -> Tensor:
+    residual = ((moved - matched) * normals).sum(-1)
+    jacobian = torch.cat([torch.linalg.cross(moved, normals, dim=-1), normals], dim=-1)
+    weighted = jacobian * weights.unsqueeze(-1)
+    hessian = weighted.transpose(-1, -2) @ jacobian
+    gradient = (weighted * residual.unsqueeze(-1)).sum(-2)
+    return _rigid_from_twist(_solve_twist(hessian, gradient))
+
+
+def _plane_to_plane_update(
+    moved: Tensor,
+    matched: Tensor,
+    source_covariances: Tensor,
+    target_covariances: Tensor,
+    weights: Tensor,
+) -> Tensor:
+    information = torch.linalg.inv(source_covariances + target_covariances)
+    identity = torch.eye(3, dtype=moved.dtype, device=moved.device).expand(*moved.shape, 3)
+    # d(R p + t) / d(w, v) at the identity is [-[p]x, I].
+    jacobian = torch.cat([-_skew(moved), identity], dim=-1)
+    weighted = information @ jacobian * weights[..., None, None]
+    hessian = torch.einsum("anki,ankj->aij", jacobian, weighted)
+    gradient = torch.einsum("anki,ank->ai", weighted, moved - matched)
+    return _rigid_from_twist(_solve_twist(hessian, gradient))
+
+
+def _transform_points(transform: Tensor, points: Tensor) -> Tensor:
+    return points @ transform[..., :3, :3].transpose(-1, -2) + transform[..., None, :3, 3]
+
+
+def _icp_torch(
+    source: Tensor,
+    source_valid: Tensor,
+    target: Tensor,
+    target_valid: Tensor,
+    init: Tensor,
+    method: str,
+    max_iterations: int,
+    max_distance: float,
+    tolerance: float,
+    source_normals: Tensor | None,
+    target_normals: Tensor | None,
+    epsilon: float,
+    neighbor_search: str,
+    chunk_elements: int,
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    batch = source.shape[0]
+    device = source.device
+    search = NearestNeighbors(target, target_valid, neighbor_search, chunk_elements)
+    source_count = source_valid.sum(-1)
+    minimum_pairs = _MIN_POINTS[method]
+    accumulate = torch.float64
+    if method == "plane_to_plane":
+        target_covariances = _plane_covariances(target_normals.to(accumulate), epsilon)
+        source_normals = source_normals.to(accumulate)
+
+    def evaluate(clouds: Tensor, transform: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        moved = _transform_points(transform, source[clouds])
+        distance, index = search.query(moved, max_distance, clouds)
+        kept = (index >= 0) & source_valid[clouds]
+        pairs = kept.sum(-1)
+        squared = torch.where(kept, distance.to(accumulate) ** 2, 0.0).sum(-1)
+        rmse = torch.where(pairs > 0, (squared / pairs.clamp(min=1)).sqrt(), 0.0)
+        return index, kept, source_count[clouds].to(accumulate).reciprocal() * pairs, rmse
+
+    def update(clouds: Tensor, transform: Tensor, index: Tensor, kept: Tensor) -> Tensor:
+        moved = _transform_points(transform, source[clouds].to(accumulate))
+        rows = clouds.unsqueeze(-1)
+        safe = index.clamp(min=0)
+        matched = target[rows, safe].to(accumulate)
+        weights = kept.to(accumulate)
+        if method == "point_to_point":
+            return _kabsch_update(moved, matched, weights)
+        if method == "point_to_plane":
+            normals = target_normals[rows, safe].to(accumulate)
+            return _point_to_plane_update(moved, matched, normals, weights)
+        rotated = source_normals[clouds] @ transform[:, :3, :3].transpose(-1, -2)
+        return _plane_to_plane_update(
+            moved,
+            matched,
+            _plane_covariances(rotated, epsilon),
+            target_covariances[rows, safe],
+            weights,
+        )
+
+    transform = init.to(accumulate).clone()
+    everything = torch.arange(batch, device=device)
+    index, kept, fitness, rmse = evaluate(everything, transform.to(source.dtype))
+    iterations = torch.zeros(batch, dtype=torch.int64, device=device)
+    converged = torch.zeros(batch, dtype=torch.bool, device=device)
+    active = torch.ones(batch, dtype=torch.bool, device=device)
+    for _ in range(max_iterations):
+        active &= kept.sum(-1) >= minimum_pairs
+        clouds = active.nonzero().squeeze(-1)
+        if clouds.numel() == 0:
+            break
+        step = update(clouds, transform[clouds], index[clouds], kept[clouds])
+        transform[clouds] = step @ transform[clouds]
+        new_index, new_kept, new_fitness, new_rmse = evaluate(
+            clouds, transform[clouds].to(source.dtype)
+        )
+        done = ((new_fitness - fitness[clouds]).abs() < tolerance) & (
+            (new_rmse - rmse[clouds]).abs() < tolerance
+        )
+        index[clouds], kept[clouds] = new_index, new_kept
+        fitness[clouds], rmse[clouds] = new_fitness, new_rmse
+        iterations[clouds] += 1
+        converged[clouds] = done
+        active[clouds] = ~done
+    return transform, rmse, fitness, iterations, converged
+
+
+def _open3d_registration():
+    try:
+        from open3d.pipelines import registration
+    except (ImportError, OSError) as error:
+        raise ImportError(
+            "backend='open3d' needs the open3d package and, on Debian, the system library "
+            f"libusb-1.0-0: {error}"
+        ) from error
+    return registration
+
+
+def _open3d_cloud(points: np.ndarray, normals: np.ndarray | None):
+    import open3d
+
+    cloud = open3d.geometry.PointCloud(open3d.utility.Vector3dVector(points))
+    if normals is not None:
+        cloud.normals = open3d.utility.Vector3dVector(normals)
+    return cloud
+
+
+def _icp_open3d(
+    source: Tensor,
+    source_valid: Tensor,
+    target: Tensor,
+    target_valid: Tensor,
+    init: Tensor,
+    method: str,
+    max_iterations: int,
+    max_distance: float,
+    tolerance: float,
+    source_normals: Tensor | None,
+    target_normals: Tensor | None,
+    epsilon: float,
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    registration = _open3d_registration()
+    if method == "point_to_point":
+        estimation = registration.TransformationEstimationPointToPoint(False)
+        register = registration.registration_icp
+    elif method == "point_to_plane":
+        estimation = registration.TransformationEstimationPointToPlane()
+        register = registration.registration_icp
+    else:
+        estimation = registration.TransformationEstimationForGeneralizedICP(epsilon)
+        register = registration.registration_generalized_icp
+    one_step = registration.ICPConvergenceCriteria(
+        relative_fitness=tolerance, relative_rmse=tolerance, max_iteration=1
+    )
+    as_numpy = lambda value: value.detach().cpu().double().numpy()  # noqa: E731
+    batch = source.shape[0]
+    transforms = np.zeros((batch, 4, 4))
+    metrics = np.zeros((batch, 2))
+    iterations = np.zeros(batch, dtype=np.int64)
+    converged = np.zeros(batch, dtype=bool)
+    for b in range(batch):
+        keep_s, keep_t = as_numpy(source_valid[b]) > 0, as_numpy(target_valid[b]) > 0
+        source_cloud = _open3d_cloud(
+            as_numpy(source[b])[keep_s],
+            None if source_normals is None else as_numpy(source_normals[b])[keep_s],
+        )
+        target_cloud = _open3d_cloud(
+            as_numpy(target[b])[keep_t],
+            None if target_normals is None else as_numpy(target_normals[b])[keep_t],
+        )
+        transform = as_numpy(init[b])
+        result = registration.evaluate_registration(
+            source_cloud, target_cloud, max_distance, transform
+        )
+        # open3d reports neither the iteration count nor convergence, so it runs one iteration
+        # per call (each call re-pairs from the transform, so the sequence is open3d's own).
+        for _ in range(max_iterations):
+            if len(result.correspondence_set) < _MIN_POINTS[method]:
+                break
+            stepped = register(
+                source_cloud, target_cloud, max_distance, transform, estimation, one_step
+            )
+            iterations[b] += 1
+            done = (
+                abs(stepped.fitness - result.fitness) < tolerance
+                and abs(stepped.inlier_rmse - result.inlier_rmse) < tolerance
+            )
+            result, transform = stepped, np.asarray(stepped.transformation)
+            if done:
+                converged[b] = True
+                break
+        transforms[b] = transform
+        metrics[b] = result.inlier_rmse, result.fitness
+    as_tensor = lambda value: torch.from_numpy(value).to(source.device)  # noqa: E731
+    return (
+        as_tensor(transforms),
+        as_tensor(metrics[:, 0]),
+        as_tensor(metrics[:, 1]),
+        as_tensor(iterations),
+        as_tensor(converged),
+    )
+
+
+def icp(
+    source: CloudInput,
+    target: CloudInput,
+    init: Tensor | np.ndarray | None = None,
+    method: str = "point_to_point",
+    max_iterations: int = 30,
+    max_correspondence_distance: float = 0.05,
+    tolerance: float = 1e-6,
+    source_normals: CloudInput | None = None,
+    target_normals: CloudInput | None = None,
+    backend: str = "torch",
+    *,
+    source_mask: Tensor | None = None,
+    target_mask: Tensor | None = None,
+    num_neighbors: int = 20,
+    epsilon: float = 1e-3,
+    neighbor_search: str = "auto",
+    chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+) -> IcpResult:
+    """Refine the rigid transform mapping ``source`` onto ``target`` by ICP.
+
+    Args:
+        source: source clouds, shape (..., N, 3), or a sequence of (N_i, 3) clouds of different
+            sizes (padded internally). Tensors or numpy arrays, metres.
+        target: target clouds, shape (..., M, 3), or a sequence of (M_i, 3) clouds. Leading
+            dimensions broadcast against those of ``source`` and ``init``.
+        init: initial transforms, shape (..., 4, 4), rigid; None means the identity.
+        method: ``"point_to_point"``, ``"point_to_plane"`` or ``"plane_to_plane"``.
+        max_iterations: the most updates per cloud pair.
+        max_correspondence_distance: pairs farther apart than this (metres) are rejected. The
+            default of 5 cm suits tabletop objects with initial errors of a few centimetres.
+        tolerance: stop once fitness and rmse both change by less than this in one iteration.
+        source_normals: normals of the source, shaped like ``source``; used by
+            ``plane_to_plane`` and estimated when missing.
+        target_normals: normals of the target, shaped like ``target``; used by
+            ``point_to_plane`` and ``plane_to_plane`` and estimated when missing.
+        backend: ``"torch"`` (batched, any device) or ``"open3d"`` (open3d's registration on the
+            CPU in float64, one pair at a time, one open3d call per iteration so that iterations
+            and convergence can be reported; time open3d itself by calling it directly).
+        source_mask: valid source points, shape (..., N), bool; padding is False.
+        target_mask: valid target points, shape (..., M), bool.
+        num_neighbors: neighbourhood size for estimating normals (open3d's default 20).
+        epsilon: plane covariance eigenvalue along the normal for ``plane_to_plane``.
+        neighbor_search: ``"auto"`` (KD-tree on the CPU, brute force elsewhere), ``"kdtree"`` or
+            ``"brute_force"``.
+        chunk_elements: the most distances the brute-force search holds at once.
+
+    Returns:
+        :class:`IcpResult` with leading shape ``(...)`` (``(B,)`` for sequences); transform, rmse
+        and fitness in the floating dtype of the inputs, on the device of ``source``.
+
+    Raises:
+        ValueError: on wrong shapes, NaN or infinite values, clouds with too few valid points
+            (3; 6 for point_to_plane), an init that is not rigid, unknown method, backend or
+            neighbour search, or out-of-range parameters.
+
+    Convention:
+        ``transform`` maps source onto target (``x_target ~ R x_source + t``). The update is
+        applied on the left, ``T <- exp(twist) T``, with the twist linearised around the current
+        moved source points. Directions of the normal equations that the data does not constrain
+        (the axis of a rotationally symmetric object) are not moved. Not differentiable.
+
+    Example:
+        >>> target = torch.rand(500, 3) * 0.1
+        >>> shift = torch.eye(4)
+        >>> shift[:3, 3] = torch.tensor([0.002, 0.0, 0.0])
+        >>> result = icp(target - shift[:3, 3], target)
+        >>> bool(torch.allclose(result.transform, shift, atol=1e-5))
+        True
+    """
+    if method not in ICP_METHODS:
+        raise ValueError(f"method: expected one of {', '.join(ICP_METHODS)}, got {method!r}")
+    if backend not in ICP_BACKENDS:
+        raise ValueError(f"backend: expected one of {', '.join(ICP_BACKENDS)}, got {backend!r}")
+    if isinstance(max_iterations, bool) or int(max_iterations) != max_iterations or max_iterations < 0:
+        raise ValueError(f"max_iterations: expected a non-negative integer, got {max_iterations!r}")
+    if not float(max_correspondence_distance) > 0.0:
+        raise ValueError(
+            "max_correspondence_distance: expected a positive distance in metres, "
+            f"got {max_correspondence_distance!r}"
+        )
+    if not (math.isfinite(float(tolerance)) and tolerance >= 0.0):
+        raise ValueError(f"tolerance: expected a finite non-negative number, got {tolerance!r}")
+    if not 0.0 < float(epsilon) <= 1.0:
+        raise ValueError(f"epsilon: expected a value in (0, 1], got {epsilon!r}")
+    if int(num_neighbors) < 3:
+        raise ValueError(f"num_neighbors: expected at least 3, got {num_neighbors!r}")
+
+    source, source_valid = _batch_clouds("source", source, source_mask, None)
+    target, target_valid = _batch_clouds("target", target, target_mask, source.device)
+    _check_floating("source", source)
+    _check_floating("target", target)
+    dtype = torch.promote_types(source.dtype, target.dtype)
+    device = source.device
+    resolve_neighbor_search(neighbor_search, device)
+    _check_finite("source", source, source_valid)
+    _check_finite("target", target, target_valid)
+    minimum = _MIN_POINTS[method]
+    _check_counts("source", source_valid, minimum, method)
+    _check_counts("target", target_valid, minimum, method)
+    normals = {}
+    for name, value, points, valid in (
+        ("source_normals", source_normals, source, source_valid),
+        ("target_normals", target_normals, target, target_valid),
+    ):
+        if value is None:
+            continue
+        value, _ = _batch_clouds(name, value, None, device)
+        if value.shape != points.shape:
+            raise ValueError(
+                f"{name}: expected the shape of its cloud {tuple(points.shape)}, "
+                f"got {tuple(value.shape)}"
+            )
+        _check_floating(name, value)
+        normals[name] = _unit_normals(name, value.to(dtype), valid)
+    if init is None:
+        init = torch.eye(4, dtype=dtype, device=device)
+    else:
+        init = _to_tensor("init", init, device)
+        _check_floating("init", init)
+        _check_init(init)
+
+    lead = torch.broadcast_shapes(source.shape[:-2], target.shape[:-2], init.shape[:-2])
+
+    def flatten(value: Tensor, tail: int) -> Tensor:
+        return value.expand(*lead, *value.shape[value.ndim - tail :]).reshape(
+            -1, *value.shape[value.ndim - tail :]
+        )
+
+    source_flat, source_valid_flat = flatten(source.to(dtype), 2), flatten(source_valid, 1)
+    target_flat, target_valid_flat = flatten(target.to(dtype), 2), flatten(target_valid, 1)
+    # Padding may hold anything; zeros keep it out of every product.
+    source_flat = torch.where(source_valid_flat.unsqueeze(-1), source_flat, 0.0)
+    target_flat = torch.where(target_valid_flat.unsqueeze(-1), target_flat, 0.0)
+    init_flat = flatten(init.to(dtype), 2)
+    source_normals_flat = target_normals_flat = None
+    if method == "plane_to_plane":
+        source_normals_flat = (
+            flatten(normals["source_normals"], 2)
+            if "source_normals" in normals
+            else estimate_normals(source_flat, num_neighbors, source_valid_flat, neighbor_search)
+        )
+    if method in ("point_to_plane", "plane_to_plane"):
+        target_normals_flat = (
+            flatten(normals["target_normals"], 2)
+            if "target_normals" in normals
+            else estimate_normals(target_flat, num_neighbors, target_valid_flat, neighbor_search)
+        )
+
+    with torch.no_grad():
+        if backend == "torch":
+            outputs = _icp_torch(
+                source_flat,
+                source_valid_flat,
+                target_flat,
+                target_valid_flat,
+                init_flat,
+                method,
+                int(max_iterations),
+                float(max_correspondence_distance),
+                float(tolerance),
+                source_normals_flat,
+                target_normals_flat,
+                float(epsilon),
+                neighbor_search,
+                chunk_elements,
+            )
+        else:
+            outputs = _icp_open3d(
+                source_flat,
+                source_valid_flat,
+                target_flat,
+                target_valid_flat,
+                init_flat,
+                method,
+                int(max_iterations),
+                float(max_correspondence_distance),
+                float(tolerance),
+                source_normals_flat,
+                target_normals_flat,
+                float(epsilon),
+            )
+    transform, rmse, fitness, iterations, converged = outputs
+    return IcpResult(
+        transform=transform.to(dtype).reshape(*lead, 4, 4),
+        rmse=rmse.to(dtype).reshape(lead),
+        fitness=fitness.to(dtype).reshape(lead),
+        iterations=iterations.reshape(lead),
+        converged=converged.reshape(lead),
+    )

@@ -1,0 +1,284 @@
+"""Nearest-neighbour search in batches of point clouds.
+
+Two engines answer the same questions:
+
+- ``"kdtree"``: one :class:`scipy.spatial.cKDTree` per cloud, built once over the cloud's valid
+  points and queried with all CPU cores (``workers=-1``). The choice on the CPU.
+- ``"brute_force"``: batched squared distances on the tensor's device, computed for a chunk of
+  query points at a time so that at most ``chunk_elements`` distances (default ``2**24``, 64 MiB in
+  float32) exist at once. The choice on GPUs, where it needs no transfer to the host.
+
+``"auto"`` picks ``"kdtree"`` for CPU tensors and ``"brute_force"`` otherwise.
+
+Convention:
+    Clouds are batched as ``(B, M, 3)`` with a boolean ``mask`` ``(B, M)`` marking valid points,
+    so that clouds of different sizes share one padded tensor. Where no neighbour exists (outside
+    ``max_distance``, or fewer valid points than ``k``) the index is -1 and the distance inf.
+    Returned distances are Euclidean and recomputed from the chosen pair, so they do not carry the
+    cancellation error of the ``|a|^2 - 2 a.b + |b|^2`` form used to rank candidates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+from torch import Tensor
+
+__all__ = [
+    "DEFAULT_CHUNK_ELEMENTS",
+    "NEIGHBOR_SEARCH_METHODS",
+    "NearestNeighbors",
+    "knn",
+    "resolve_neighbor_search",
+]
+
+DEFAULT_CHUNK_ELEMENTS = 2**24
+NEIGHBOR_SEARCH_METHODS = ("auto", "kdtree", "brute_force")
+
+
+def resolve_neighbor_search(method: str, device: torch.device) -> str:
+    """The engine ``method`` stands for on ``device``.
+
+    Args:
+        method: one of ``"auto"``, ``"kdtree"``, ``"brute_force"``.
+        device: device of the points.
+
+    Returns:
+        ``"kdtree"`` or ``"brute_force"``.
+    """
+    if method not in NEIGHBOR_SEARCH_METHODS:
+        raise ValueError(
+            f"neighbor_search: expected one of {', '.join(NEIGHBOR_SEARCH_METHODS)}, got {method!r}"
+        )
+    if method == "auto":
+        return "kdtree" if device.type == "cpu" else "brute_force"
+    return method
+
+
+def _check_cloud(name: str, points: Tensor, mask: Tensor | None) -> Tensor:
+    if not isinstance(points, Tensor) or points.ndim != 3 or points.shape[-1] != 3:
+        shape = tuple(points.shape) if isinstance(points, Tensor) else type(points).__name__
+        raise ValueError(f"{name}: expected a tensor of shape (B, M, 3), got {shape}")
+    if not points.is_floating_point():
+        raise ValueError(f"{name}: expected a floating point tensor, got {points.dtype}")
+    if mask is None:
+        return torch.ones(points.shape[:2], dtype=torch.bool, device=points.device)
+    if mask.shape != points.shape[:2] or mask.dtype != torch.bool:
+        raise ValueError(
+            f"{name} mask: expected a bool tensor of shape {tuple(points.shape[:2])}, "
+            f"got {mask.dtype} {tuple(mask.shape)}"
+        )
+    return mask
+
+
+def _check_chunk(chunk_elements: int) -> int:
+    if int(chunk_elements) < 1:
+        raise ValueError(f"chunk_elements: expected a positive integer, got {chunk_elements}")
+    return int(chunk_elements)
+
+
+def _squared_norms(points: Tensor, valid: Tensor) -> Tensor:
+    """``|p|^2`` per point, inf where the point is not valid so that it never ranks first."""
+    norms = (points * points).sum(-1)
+    return norms.masked_fill(~valid, math.inf)
+
+
+def _ranking_distances(queries: Tensor, points: Tensor, point_norms: Tensor) -> Tensor:
+    """Squared distances up to the per-query constant ``|q|^2`` (enough to rank candidates)."""
+    return point_norms.unsqueeze(-2) - 2.0 * queries @ points.transpose(-1, -2)
+
+
+class NearestNeighbors:
+    """Nearest neighbour in each of a batch of target clouds, built once and queried many times.
+
+    Args:
+        points: target clouds, shape (B, M, 3).
+        mask: valid points, shape (B, M), bool; None means all points are valid.
+        method: ``"auto"``, ``"kdtree"`` or ``"brute_force"`` (see the module docstring).
+        chunk_elements: the most query-to-target distances the brute force holds at once.
+
+    Example:
+        >>> targets = torch.rand(2, 100, 3)
+        >>> search = NearestNeighbors(targets)
+        >>> distance, index = search.query(targets[:, :5] + 1e-3)
+        >>> index.shape
+        torch.Size([2, 5])
+    """
+
+    def __init__(
+        self,
+        points: Tensor,
+        mask: Tensor | None = None,
+        method: str = "auto",
+        chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+    ) -> None:
+        self.valid = _check_cloud("points", points, mask)
+        self.points = points
+        self.method = resolve_neighbor_search(method, points.device)
+        self.chunk_elements = _check_chunk(chunk_elements)
+        if self.method == "kdtree":
+            points_np = points.detach().cpu().double().numpy()
+            valid_np = self.valid.cpu().numpy()
+            self._valid_indices = [np.flatnonzero(v) for v in valid_np]
+            self._trees = [
+                cKDTree(cloud[keep], balanced_tree=False, compact_nodes=False)
+                if keep.size
+                else None
+                for cloud, keep in zip(points_np, self._valid_indices)
+            ]
+        else:
+            # Ranking in a frame centred on each cloud keeps |a|^2 - 2 a.b + |b|^2 accurate for
+            # clouds far from the origin (objects a metre in front of the camera).
+            count = self.valid.sum(-1, keepdim=True).clamp(min=1).unsqueeze(-1)
+            self._centre = (points * self.valid.unsqueeze(-1)).sum(-2, keepdim=True) / count
+            self._centred = points - self._centre
+            self._norms = _squared_norms(self._centred, self.valid)
+
+    def query(
+        self, queries: Tensor, max_distance: float = math.inf, clouds: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """The nearest target point of every query point, in the query's own cloud.
+
+        Args:
+            queries: query points, shape (B', N, 3), one set per cloud in ``clouds``.
+            max_distance: neighbours farther than this are reported as missing.
+            clouds: indices (B',) of the target clouds to search; None means all B in order.
+
+        Returns:
+            - distance: Euclidean distance to the neighbour, shape (B', N), inf where missing.
+            - index: index of the neighbour in its cloud, shape (B', N), int64, -1 where missing.
+        """
+        cloud_ids = (
+            torch.arange(self.points.shape[0], device=self.points.device)
+            if clouds is None
+            else clouds
+        )
+        if queries.ndim != 3 or queries.shape[-1] != 3 or queries.shape[0] != cloud_ids.numel():
+            raise ValueError(
+                f"queries: expected shape ({cloud_ids.numel()}, N, 3), got {tuple(queries.shape)}"
+            )
+        if self.method == "kdtree":
+            index = self._query_kdtree(queries, max_distance, cloud_ids)
+        else:
+            index = self._query_brute_force(queries, cloud_ids)
+        found = index >= 0
+        targets = self.points[cloud_ids.unsqueeze(-1), index.clamp(min=0)]
+        distance = torch.linalg.vector_norm(queries - targets, dim=-1)
+        missing = ~found | (distance > max_distance)
+        return distance.masked_fill(missing, math.inf), index.masked_fill(missing, -1)
+
+    def _query_kdtree(self, queries: Tensor, max_distance: float, clouds: Tensor) -> Tensor:
+        queries_np = queries.detach().cpu().double().numpy()
+        index = np.full(queries.shape[:2], -1, dtype=np.int64)
+        for row, cloud in enumerate(clouds.tolist()):
+            tree = self._trees[cloud]
+            if tree is None:
+                continue
+            _, found = tree.query(
+                queries_np[row], k=1, distance_upper_bound=max_distance, workers=-1
+            )
+            hit = found < tree.n
+            index[row, hit] = self._valid_indices[cloud][found[hit]]
+        return torch.from_numpy(index).to(queries.device)
+
+    def _query_brute_force(self, queries: Tensor, clouds: Tensor) -> Tensor:
+        centred = queries - self._centre[clouds]
+        points, norms = self._centred[clouds], self._norms[clouds]
+        rows = max(1, self.chunk_elements // max(1, points.shape[0] * points.shape[1]))
+        index = torch.cat(
+            [
+                _ranking_distances(chunk, points, norms).argmin(-1)
+                for chunk in centred.split(rows, dim=1)
+            ],
+            dim=1,
+        )
+        has_points = self.valid[clouds].any(-1, keepdim=True)
+        return index.masked_fill(~has_points, -1)
+
+
+def knn(
+    points: Tensor,
+    k: int,
+    mask: Tensor | None = None,
+    method: str = "auto",
+    chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
+) -> tuple[Tensor, Tensor]:
+    """The ``k`` nearest neighbours of every point within its own cloud, the point itself included.
+
+    Args:
+        points: clouds, shape (..., N, 3).
+        k: number of neighbours, at least 1.
+        mask: valid points, shape (..., N), bool; invalid points are never neighbours and get no
+            neighbours themselves. None means all points are valid.
+        method: ``"auto"``, ``"kdtree"`` or ``"brute_force"``.
+        chunk_elements: the most distances the brute force holds at once.
+
+    Returns:
+        - distance: shape (..., N, k), ascending, inf where fewer than ``k`` valid points exist.
+        - index: shape (..., N, k), int64 indices into the cloud, -1 where missing.
+
+    Convention:
+        As open3d's KNN search, a point is its own first neighbour (distance 0).
+    """
+    if not isinstance(points, Tensor) or points.ndim < 2 or points.shape[-1] != 3:
+        shape = tuple(points.shape) if isinstance(points, Tensor) else type(points).__name__
+        raise ValueError(f"points: expected a tensor of shape (..., N, 3), got {shape}")
+    if int(k) < 1:
+        raise ValueError(f"k: expected a positive integer, got {k}")
+    k = int(k)
+    lead, count = points.shape[:-2], points.shape[-2]
+    flat = points.reshape(-1, count, 3)
+    flat_mask = None if mask is None else mask.reshape(-1, count)
+    valid = _check_cloud("points", flat, flat_mask)
+    engine = resolve_neighbor_search(method, points.device)
+    if engine == "kdtree":
+        index = _knn_kdtree(flat, valid, k)
+    else:
+        index = _knn_brute_force(flat, valid, k, _check_chunk(chunk_elements))
+    index = index.masked_fill(~valid.unsqueeze(-1), -1)
+    found = index >= 0
+    batch = torch.arange(flat.shape[0], device=points.device).view(-1, 1, 1)
+    neighbours = flat[batch, index.clamp(min=0)]
+    distance = torch.linalg.vector_norm(flat.unsqueeze(-2) - neighbours, dim=-1)
+    distance = distance.masked_fill(~found, math.inf)
+    distance, order = distance.sort(dim=-1)
+    index = index.gather(-1, order)
+    return distance.reshape(*lead, count, k), index.reshape(*lead, count, k)
+
+
+def _knn_kdtree(points: Tensor, valid: Tensor, k: int) -> Tensor:
+    points_np = points.detach().cpu().double().numpy()
+    valid_np = valid.cpu().numpy()
+    index = np.full((*points.shape[:2], k), -1, dtype=np.int64)
+    for row, (cloud, keep) in enumerate(zip(points_np, valid_np)):
+        kept = np.flatnonzero(keep)
+        if kept.size == 0:
+            continue
+        tree = cKDTree(cloud[kept], balanced_tree=False, compact_nodes=False)
+        _, found = tree.query(cloud[kept], k=k, workers=-1)
+        found = np.asarray(found).reshape(kept.size, k)
+        hit = found < tree.n
+        rows = np.full((kept.size, k), -1, dtype=np.int64)
+        rows[hit] = kept[found[hit]]
+        index[row, kept] = rows
+    return torch.from_numpy(index).to(points.device)
+
+
+def _knn_brute_force(points: Tensor, valid: Tensor, k: int, chunk_elements: int) -> Tensor:
+    count = valid.sum(-1, keepdim=True).clamp(min=1).unsqueeze(-1)
+    centred = points - (points * valid.unsqueeze(-1)).sum(-2, keepdim=True) / count
+    norms = _squared_norms(centred, valid)
+    width = min(k, points.shape[1])
+    rows = max(1, chunk_elements // max(1, points.shape[0] * points.shape[1]))
+    chunks = []
+    for chunk in centred.split(rows, dim=1):
+        ranking = _ranking_distances(chunk, centred, norms)
+        score, index = ranking.topk(width, dim=-1, largest=False)
+        chunks.append(index.masked_fill(torch.isinf(score), -1))
+    index = torch.cat(chunks, dim=1)
+    if width < k:
+        index = torch.nn.functional.pad(index, (0, k - width), value=-1)
+    return index
