@@ -1,0 +1,6 @@
+# metrics.csv in the run directory (the default; needs nothing).
+csv:
+  _target_: lightning.pytorch.loggers.CSVLogger
+  save_dir: ${paths.output_dir}
+  name: csv
+  version: ""

@@ -1,0 +1,8 @@
+# One GPU.
+defaults:
+  - default
+
+accelerator: gpu
+devices: 1
+precision: 32-true
+benchmark: true

@@ -1,0 +1,99 @@
+"""Optimiser and learning-rate schedule shared by every posenet LightningModule.
+
+A schedule is stepped once per optimisation step (``interval: step``) so that its length is the
+run's ``trainer.max_steps`` and a resumed run continues the same curve from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import lightning.pytorch as pl
+import torch
+from torch import nn
+
+__all__ = ["OPTIMIZERS", "SCHEDULERS", "build_optimizer", "build_scheduler", "configure_optimization"]
+
+OPTIMIZERS = ("adam", "adamw")
+SCHEDULERS = ("cosine", "constant")
+
+
+def build_optimizer(
+    parameters: Iterable[nn.Parameter], name: str = "adam", lr: float = 1e-3, weight_decay: float = 0.0
+) -> torch.optim.Optimizer:
+    """Adam or AdamW over ``parameters``.
+
+    Args:
+        parameters: the parameters to optimise.
+        name: "adam" or "adamw".
+        lr: learning rate.
+        weight_decay: L2 penalty (adam) or decoupled weight decay (adamw).
+    """
+    if not lr > 0:
+        raise ValueError(f"lr: expected a positive learning rate, got {lr}")
+    if name == "adam":
+        return torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay)
+    if name == "adamw":
+        return torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay)
+    raise ValueError(f"optimizer: unknown name {name!r}; expected one of {list(OPTIMIZERS)}")
+
+
+def build_scheduler(
+    optimizer: torch.optim.Optimizer, name: str, total_steps: int, warmup_steps: int = 0
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """A per-step schedule: linear warm-up, then cosine decay to zero or a constant rate.
+
+    Args:
+        optimizer: the optimiser whose learning rate is scheduled.
+        name: "cosine" (decay to 0 at ``total_steps``) or "constant".
+        total_steps: length of the run in optimisation steps.
+        warmup_steps: steps of linear warm-up from 0 (0 for none).
+
+    Returns:
+        a LambdaLR to be stepped after every optimisation step.
+    """
+    if name not in SCHEDULERS:
+        raise ValueError(f"scheduler: unknown name {name!r}; expected one of {list(SCHEDULERS)}")
+    if total_steps < 1:
+        raise ValueError(f"total_steps: expected >= 1, got {total_steps}")
+    if not 0 <= warmup_steps < total_steps:
+        raise ValueError(f"warmup_steps: expected 0 <= warmup_steps < {total_steps}, got {warmup_steps}")
+
+    def factor(step: int) -> float:
+        if step < warmup_steps:
+            return (step + 1) / warmup_steps
+        if name == "constant":
+            return 1.0
+        progress = min(1.0, (step - warmup_steps) / (total_steps - warmup_steps))
+        return 0.5 * (1.0 + math.cos(math.pi * progress))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def configure_optimization(
+    module: pl.LightningModule,
+    optimizer: str = "adam",
+    lr: float = 1e-3,
+    weight_decay: float = 0.0,
+    scheduler: str = "cosine",
+    warmup_steps: int = 0,
+) -> dict:
+    """What ``LightningModule.configure_optimizers`` returns: the optimiser over the module's
+    parameters and its per-step schedule, as long as the trainer's run.
+
+    Args:
+        module: a LightningModule attached to a trainer.
+        optimizer: see :func:`build_optimizer`.
+        lr: learning rate.
+        weight_decay: weight decay.
+        scheduler: see :func:`build_scheduler`.
+        warmup_steps: linear warm-up steps.
+    """
+    trainer = module.trainer
+    total_steps = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
+    if total_steps is None:
+        total_steps = int(trainer.estimated_stepping_batches)
+    optim = build_optimizer(module.parameters(), optimizer, lr, weight_decay)
+    schedule = build_scheduler(optim, scheduler, total_steps, warmup_steps)
+    return {"optimizer": optim, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}

@@ -1,0 +1,85 @@
+"""A rotation head: an MLP that outputs the raw vector of one rotation representation.
+
+The head never normalises its output itself: :func:`posenet.geometry.rotations.to_matrix` maps the
+raw vector to a rotation matrix (Gram-Schmidt for rot6d, SVD projection for rot9d, normalisation
+for quaternions, the exponential map for axis-angle, angle composition for Euler), so that every
+representation is trained through the same matrix loss and only the representation differs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor, nn
+
+from posenet.geometry.rotations import REPRESENTATIONS, to_matrix
+
+__all__ = ["RotationHead", "check_representation"]
+
+
+def check_representation(representation: str) -> int:
+    """The dimension of a rotation representation; raises ValueError listing the valid names.
+
+    Args:
+        representation: one of :data:`posenet.geometry.rotations.REPRESENTATIONS`.
+
+    Returns:
+        the number of values the representation uses (3, 4, 6 or 9).
+    """
+    if representation not in REPRESENTATIONS:
+        raise ValueError(
+            f"rotation: unknown representation {representation!r}; "
+            f"expected one of {sorted(REPRESENTATIONS)}"
+        )
+    return REPRESENTATIONS[representation]
+
+
+class RotationHead(nn.Module):
+    """MLP ``in_features -> hidden... -> D`` with LeakyReLU, D the representation's dimension.
+
+    Args:
+        in_features: size of the input feature vector.
+        representation: name of the rotation representation the head outputs.
+        hidden: widths of the hidden layers (empty for a single linear layer).
+        negative_slope: slope of the LeakyReLU activations.
+
+    Example:
+        >>> head = RotationHead(9, "rot6d", hidden=(128, 128, 128))
+        >>> head.to_matrix(head(torch.randn(2, 9))).shape
+        torch.Size([2, 3, 3])
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        representation: str,
+        hidden: Sequence[int] = (128, 128, 128),
+        negative_slope: float = 0.01,
+    ) -> None:
+        super().__init__()
+        self.representation = representation
+        self.dimension = check_representation(representation)
+        if in_features < 1:
+            raise ValueError(f"in_features: expected a positive size, got {in_features}")
+        layers: list[nn.Module] = []
+        width = in_features
+        for size in hidden:
+            layers += [nn.Linear(width, int(size)), nn.LeakyReLU(negative_slope)]
+            width = int(size)
+        layers.append(nn.Linear(width, self.dimension))
+        self.mlp = nn.Sequential(*layers)
+
+    def forward(self, features: Tensor) -> Tensor:
+        """Raw representation vectors.
+
+        Args:
+            features: input features, shape (..., in_features).
+
+        Returns:
+            raw vectors of the representation, shape (..., D).
+        """
+        return self.mlp(features)
+
+    def to_matrix(self, raw: Tensor) -> Tensor:
+        """Rotation matrices (..., 3, 3) of raw head outputs (..., D)."""
+        return to_matrix(raw, self.representation)
