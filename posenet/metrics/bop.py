@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from posenet.metrics.validation import check_finite, check_pose_arguments, check_shape
 from posenet.reports.run_files import write_atomic
 
 __all__ = [
@@ -82,17 +83,6 @@ def _as_tensor(x: Tensor | np.ndarray, name: str, like: Tensor | None = None) ->
     return x
 
 
-def _check_tail(x: Tensor, name: str, tail: tuple[int, ...]) -> None:
-    if x.dim() < len(tail) or tuple(x.shape[x.dim() - len(tail) :]) != tail:
-        expected = ", ".join(["..."] + [str(n) for n in tail])
-        raise ValueError(f"{name}: expected shape ({expected}), got {tuple(x.shape)}")
-
-
-def _check_finite(x: Tensor, name: str) -> None:
-    if not bool(torch.isfinite(x).all()):
-        raise ValueError(f"{name}: expected finite values, got NaN or inf")
-
-
 def _project(points: Tensor, K: Tensor) -> Tensor:
     """Pinhole projection of camera-frame points (..., N, 3) with K (..., 3, 3) to (..., N, 2)."""
     uvw = points @ K.transpose(-1, -2)
@@ -109,44 +99,28 @@ def _symmetric_max_distance(
     K: Tensor | None,
 ) -> Tensor:
     """``min_S max_x || f(P_e x) - f(P_g S x) ||`` with f the identity or the projection by K."""
-    for x, name, tail in (
-        (R_est, "R_est", (3, 3)),
-        (t_est, "t_est", (3,)),
-        (R_gt, "R_gt", (3, 3)),
-        (t_gt, "t_gt", (3,)),
-        (points, "points", (3,)),
-    ):
-        if not isinstance(x, Tensor):
-            raise ValueError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
-        _check_tail(x, name, tail)
-    if points.dim() < 2 or points.shape[-2] < 1:
-        raise ValueError(f"points: expected shape (..., N, 3) with N >= 1, got {tuple(points.shape)}")
-    for x, name in ((R_gt, "R_gt"), (t_gt, "t_gt"), (points, "points")):
-        _check_finite(x, name)
+    finite, R_safe, t_safe = check_pose_arguments(R_est, t_est, R_gt, t_gt, points)
     transforms = _as_tensor(symmetry_transforms, "symmetry_transforms", like=R_gt)
-    _check_tail(transforms, "symmetry_transforms", (4, 4))
+    check_shape(transforms, "symmetry_transforms", (4, 4))
     if transforms.dim() < 3 or transforms.shape[-3] < 1:
         raise ValueError(
             "symmetry_transforms: expected shape (..., M, 4, 4) with M >= 1 "
             f"(Symmetry.transforms()), got {tuple(transforms.shape)}"
         )
-    _check_finite(transforms, "symmetry_transforms")
+    check_finite(transforms, "symmetry_transforms")
     eye = torch.eye(4, dtype=transforms.dtype, device=transforms.device)
     has_identity = ((transforms - eye).abs().amax((-1, -2)) < 1e-9).any(-1)
     if not bool(has_identity.all()):
         # Without the identity a perfect estimate would not score zero.
         raise ValueError("symmetry_transforms: expected the identity among the transforms")
 
-    finite = torch.isfinite(R_est).flatten(-2).all(-1) & torch.isfinite(t_est).all(-1)
-    R_safe = torch.where(finite[..., None, None], R_est, R_gt)
-    t_safe = torch.where(finite[..., None], t_est, t_gt)
     est = points @ R_safe.transpose(-1, -2) + t_safe.unsqueeze(-2)  # (..., N, 3)
     R_sym = R_gt.unsqueeze(-3) @ transforms[..., :3, :3]  # (..., M, 3, 3)
     t_sym = (R_gt.unsqueeze(-3) @ transforms[..., :3, 3:]).squeeze(-1) + t_gt.unsqueeze(-2)
     if K is not None:
         K = _as_tensor(K, "K", like=R_gt)
-        _check_tail(K, "K", (3, 3))
-        _check_finite(K, "K")
+        check_shape(K, "K", (3, 3))
+        check_finite(K, "K")
         behind = est[..., 2].amin(-1) <= 0
         finite = finite & ~behind
         est = _project(est, K)
@@ -290,11 +264,11 @@ def vsd(
     depth_est = _as_tensor(depth_est, "depth_est", like=depth_test)
     depth_gt = _as_tensor(depth_gt, "depth_gt", like=depth_test)
     K = _as_tensor(K, "K", like=depth_test)
-    _check_tail(K, "K", (3, 3))
+    check_shape(K, "K", (3, 3))
     for x, name in ((depth_est, "depth_est"), (depth_gt, "depth_gt"), (depth_test, "depth_test")):
         if x.dim() < 2:
             raise ValueError(f"{name}: expected shape (..., H, W), got {tuple(x.shape)}")
-        _check_finite(x, name)
+        check_finite(x, name)
         if bool((x < 0).any()):
             raise ValueError(f"{name}: expected non-negative depths, got negative values")
     if not depth_est.shape[-2:] == depth_gt.shape[-2:] == depth_test.shape[-2:]:

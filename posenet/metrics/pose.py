@@ -24,6 +24,7 @@ from torch import Tensor
 
 from posenet.geometry.rotations import geodesic_distance
 from posenet.geometry.symmetry import Symmetry, stack_symmetries
+from posenet.metrics.validation import check_finite, check_pose_arguments, check_shape
 
 __all__ = [
     "add",
@@ -40,28 +41,6 @@ __all__ = [
 # Bound on the number of pairwise distances held at once by the nearest-neighbour search of ADD-S
 # (2**24 float32 values are 64 MiB).
 _MAX_PAIRWISE = 2**24
-
-
-def _check_shape(x: Tensor, name: str, tail: tuple[int, ...]) -> None:
-    if not isinstance(x, Tensor):
-        raise ValueError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
-    if x.dim() < len(tail) or tuple(x.shape[x.dim() - len(tail) :]) != tail:
-        expected = ", ".join(["..."] + [str(n) for n in tail])
-        raise ValueError(f"{name}: expected shape ({expected}), got {tuple(x.shape)}")
-
-
-def _check_finite(x: Tensor, name: str) -> None:
-    if not bool(torch.isfinite(x).all()):
-        raise ValueError(f"{name}: expected finite values, got NaN or inf")
-
-
-def _finite_estimate(*estimates: tuple[Tensor, int]) -> Tensor:
-    """True where every estimate is finite, reducing each over its last ``ndim`` dimensions."""
-    masks = []
-    for x, ndim in estimates:
-        finite = torch.isfinite(x)
-        masks.append(finite.flatten(-ndim).all(-1) if ndim else finite)
-    return torch.stack(torch.broadcast_tensors(*masks)).all(0)
 
 
 def _vector_angle(u: Tensor, v: Tensor) -> Tensor:
@@ -96,23 +75,23 @@ def symmetric_rotation_error(
         the rotation error in radians, in [0, pi], shape (...); ``inf`` where ``R_est`` is not
         finite.
     """
-    _check_shape(R_est, "R_est", (3, 3))
-    _check_shape(R_gt, "R_gt", (3, 3))
-    _check_finite(R_gt, "R_gt")
+    check_shape(R_est, "R_est", (3, 3))
+    check_shape(R_gt, "R_gt", (3, 3))
+    check_finite(R_gt, "R_gt")
     if rotations is None:
         rotations = torch.eye(3, dtype=R_gt.dtype, device=R_gt.device).expand(1, 3, 3)
-    _check_shape(rotations, "rotations", (3, 3))
+    check_shape(rotations, "rotations", (3, 3))
     if rotations.dim() < 3:
         raise ValueError(f"rotations: expected shape (..., K, 3, 3), got {tuple(rotations.shape)}")
-    _check_finite(rotations, "rotations")
+    check_finite(rotations, "rotations")
     rotations = rotations.to(R_gt)
-    finite = _finite_estimate((R_est, 2))
+    finite = R_est.isfinite().flatten(-2).all(-1)
     est = torch.where(finite[..., None, None], R_est, torch.eye(3).to(R_est))
     est_k, gt_k = est.unsqueeze(-3), R_gt.unsqueeze(-3)
     error = geodesic_distance(est_k, gt_k @ rotations).amin(-1)
     if axis is not None:
-        _check_shape(axis, "axis", (3,))
-        _check_finite(axis, "axis")
+        check_shape(axis, "axis", (3,))
+        check_finite(axis, "axis")
         norm = torch.linalg.vector_norm(axis, dim=-1, keepdim=True)
         a = (axis / norm.clamp_min(1e-12)).to(R_gt)
         a_gt = (R_gt @ a.unsqueeze(-1)).squeeze(-1).unsqueeze(-2)  # (..., 1, 3)
@@ -165,36 +144,12 @@ def translation_error(t_est: Tensor, t_gt: Tensor) -> Tensor:
     Returns:
         the distance, shape (...); ``inf`` where ``t_est`` is not finite.
     """
-    _check_shape(t_est, "t_est", (3,))
-    _check_shape(t_gt, "t_gt", (3,))
-    _check_finite(t_gt, "t_gt")
+    check_shape(t_est, "t_est", (3,))
+    check_shape(t_gt, "t_gt", (3,))
+    check_finite(t_gt, "t_gt")
     error = torch.linalg.vector_norm(torch.nan_to_num(t_est) - t_gt, dim=-1)
-    finite = _finite_estimate((t_est, 1)).expand_as(error)
+    finite = t_est.isfinite().all(-1).expand_as(error)
     return torch.where(finite, error, torch.full_like(error, math.inf))
-
-
-def _check_pose_inputs(
-    R_est: Tensor, t_est: Tensor, R_gt: Tensor, t_gt: Tensor, points: Tensor
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Validate the arguments of ADD and ADD-S; returns the finite-estimate mask (...) and the
-    estimate with failed entries replaced by the ground truth (their error is set to inf)."""
-    _check_shape(R_est, "R_est", (3, 3))
-    _check_shape(t_est, "t_est", (3,))
-    _check_shape(R_gt, "R_gt", (3, 3))
-    _check_shape(t_gt, "t_gt", (3,))
-    _check_shape(points, "points", (3,))
-    if points.dim() < 2 or points.shape[-2] < 1:
-        raise ValueError(f"points: expected shape (..., N, 3) with N >= 1, got {tuple(points.shape)}")
-    for x, name in ((R_gt, "R_gt"), (t_gt, "t_gt"), (points, "points")):
-        _check_finite(x, name)
-    finite = _finite_estimate((R_est, 2), (t_est, 1))
-    batch = torch.broadcast_shapes(
-        R_est.shape[:-2], t_est.shape[:-1], R_gt.shape[:-2], t_gt.shape[:-1], points.shape[:-2]
-    )
-    finite = finite.expand(batch)
-    R_safe = torch.where(finite[..., None, None], R_est, R_gt)
-    t_safe = torch.where(finite[..., None], t_est, t_gt)
-    return finite, R_safe, t_safe
 
 
 def _mark_failed(error: Tensor, finite: Tensor) -> Tensor:
@@ -217,7 +172,7 @@ def add(R_est: Tensor, t_est: Tensor, R_gt: Tensor, t_gt: Tensor, points: Tensor
     Returns:
         the error in metres, shape (...); ``inf`` where the estimate is not finite.
     """
-    finite, R_safe, t_safe = _check_pose_inputs(R_est, t_est, R_gt, t_gt, points)
+    finite, R_safe, t_safe = check_pose_arguments(R_est, t_est, R_gt, t_gt, points)
     offset = points @ (R_safe - R_gt).transpose(-1, -2) + (t_safe - t_gt).unsqueeze(-2)
     return _mark_failed(torch.linalg.vector_norm(offset, dim=-1).mean(-1), finite)
 
@@ -261,7 +216,7 @@ def adds(R_est: Tensor, t_est: Tensor, R_gt: Tensor, t_gt: Tensor, points: Tenso
     Returns:
         the error in metres, shape (...); ``inf`` where the estimate is not finite.
     """
-    finite, R_safe, t_safe = _check_pose_inputs(R_est, t_est, R_gt, t_gt, points)
+    finite, R_safe, t_safe = check_pose_arguments(R_est, t_est, R_gt, t_gt, points)
     relative = R_safe.transpose(-1, -2) @ R_gt
     offset = (R_safe.transpose(-1, -2) @ (t_gt - t_safe).unsqueeze(-1)).squeeze(-1)
     queries = points @ relative.transpose(-1, -2) + offset.unsqueeze(-2)
