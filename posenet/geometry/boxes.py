@@ -89,6 +89,17 @@ def _as_float64(name: str, value: ArrayLike, tail: tuple[int, ...]) -> np.ndarra
     return array
 
 
+def _nearest_rotations(rotation: np.ndarray) -> np.ndarray:
+    """The closest rotation matrices (SVD projection), shape (..., 3, 3).
+
+    Poses rounded to float32 are orthonormal to about 1e-7 only; left as they are, the two
+    boxes' frames disagree by more than the face tolerance and vertices of the intersection
+    would be missed.
+    """
+    u, _, vh = np.linalg.svd(rotation)
+    return u @ vh
+
+
 def _check_rigid(name: str, pose: np.ndarray) -> None:
     rotation = pose[..., :3, :3]
     orthogonality = np.abs(np.swapaxes(rotation, -1, -2) @ rotation - np.eye(3)).max(initial=0.0)
@@ -243,10 +254,10 @@ def box3d_iou(
     pose_a_flat, pose_b_flat = (np.broadcast_to(p, (*lead, 4, 4)).reshape(-1, 4, 4) for p in poses)
     half_a, half_b = (0.5 * np.broadcast_to(s, (*lead, 3)).reshape(-1, 3) for s in sizes)
     intersection = _intersection_volumes(
-        pose_a_flat[:, :3, :3],
+        _nearest_rotations(pose_a_flat[:, :3, :3]),
         pose_a_flat[:, :3, 3],
         half_a,
-        pose_b_flat[:, :3, :3],
+        _nearest_rotations(pose_b_flat[:, :3, :3]),
         pose_b_flat[:, :3, 3],
         half_b,
     )

@@ -45,6 +45,7 @@ from posenet.geometry.neighbors import (
     knn,
     resolve_neighbor_search,
 )
+from posenet.geometry.procrustes import umeyama_with_validity
 
 __all__ = ["ICP_BACKENDS", "ICP_METHODS", "IcpResult", "estimate_normals", "icp"]
 
@@ -83,6 +84,24 @@ class IcpResult:
     fitness: Tensor
     iterations: Tensor
     converged: Tensor
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """Validated inputs of :func:`icp`, flattened to B cloud pairs and padded to N and M points."""
+
+    source: Tensor  # (B, N, 3)
+    source_valid: Tensor  # (B, N)
+    target: Tensor  # (B, M, 3)
+    target_valid: Tensor  # (B, M)
+    init: Tensor  # (B, 4, 4)
+    source_normals: Tensor | None  # (B, N, 3), plane_to_plane only
+    target_normals: Tensor | None  # (B, M, 3), point_to_plane and plane_to_plane
+    method: str
+    max_iterations: int
+    max_distance: float
+    tolerance: float
+    epsilon: float
 
 
 def _to_tensor(name: str, value: Tensor | np.ndarray, device: torch.device | None) -> Tensor:
@@ -151,8 +170,21 @@ def _check_counts(name: str, valid: Tensor, minimum: int, method: str) -> None:
         )
 
 
-def _unit_normals(name: str, normals: Tensor, valid: Tensor) -> Tensor:
+def _check_normals(
+    name: str, normals: CloudInput | None, points: Tensor, valid: Tensor, dtype: torch.dtype
+) -> Tensor | None:
+    """Given normals as unit vectors shaped like their cloud (zero on padding), or None."""
+    if normals is None:
+        return None
+    normals, _ = _batch_clouds(name, normals, None, points.device)
+    if normals.shape != points.shape:
+        raise ValueError(
+            f"{name}: expected the shape of its cloud {tuple(points.shape)}, "
+            f"got {tuple(normals.shape)}"
+        )
+    _check_floating(name, normals)
     _check_finite(name, normals, valid)
+    normals = normals.to(dtype)
     norm = torch.linalg.vector_norm(normals, dim=-1, keepdim=True)
     if ((norm[..., 0] < 1e-12) & valid).any():
         raise ValueError(f"{name}: contains zero-length normals")
@@ -262,23 +294,19 @@ def _solve_twist(hessian: Tensor, gradient: Tensor) -> Tensor:
     return -(eigenvectors @ (inverse * along).unsqueeze(-1)).squeeze(-1)
 
 
-def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
-    """Rigid transform minimising the weighted ``sum w |R p + t - q|^2``, shape (A, 4, 4)."""
-    total = weights.sum(-1, keepdim=True).unsqueeze(-1)
-    centre_p = (weights.unsqueeze(-1) * moved).sum(-2, keepdim=True) / total
-    centre_q = (weights.unsqueeze(-1) * matched).sum(-2, keepdim=True) / total
-    cross = ((moved - centre_p) * weights.unsqueeze(-1)).transpose(-1, -2) @ (matched - centre_q)
-    u, _, vh = torch.linalg.svd(cross)
-    # The reflection fix: flip the weakest axis when the best orthogonal map is improper.
-    flip = torch.ones(*cross.shape[:-2], 3, dtype=cross.dtype, device=cross.device)
-    improper = torch.linalg.det(vh.transpose(-1, -2) @ u.transpose(-1, -2)) < 0
-    flip[..., 2] = torch.where(improper, -1.0, 1.0)
-    rotation = vh.transpose(-1, -2) @ (flip.unsqueeze(-1) * u.transpose(-1, -2))
-    transform = torch.zeros(*cross.shape[:-2], 4, 4, dtype=cross.dtype, device=cross.device)
+def _rigid_update(moved: Tensor, matched: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
+    """Closed-form rigid update (weighted Kabsch), shape (A, 4, 4), and where it exists (A,).
+
+    It does not exist where fewer than 3 pairs are kept or they are collinear.
+    """
+    _, rotation, translation, valid = umeyama_with_validity(
+        moved, matched, weights, with_scale=False
+    )
+    transform = torch.zeros(*rotation.shape[:-2], 4, 4, dtype=moved.dtype, device=moved.device)
     transform[..., :3, :3] = rotation
-    transform[..., :3, 3] = (centre_q - centre_p @ rotation.transpose(-1, -2)).squeeze(-2)
+    transform[..., :3, 3] = translation
     transform[..., 3, 3] = 1.0
-    return transform
+    return transform, valid
 
 
 def _point_to_plane_update(
@@ -314,72 +342,70 @@ def _transform_points(transform: Tensor, points: Tensor) -> Tensor:
 
 
 def _icp_torch(
-    source: Tensor,
-    source_valid: Tensor,
-    target: Tensor,
-    target_valid: Tensor,
-    init: Tensor,
-    method: str,
-    max_iterations: int,
-    max_distance: float,
-    tolerance: float,
-    source_normals: Tensor | None,
-    target_normals: Tensor | None,
-    epsilon: float,
-    neighbor_search: str,
-    chunk_elements: int,
+    problem: _Problem, neighbor_search: str, chunk_elements: int
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    source, source_valid = problem.source, problem.source_valid
+    target, target_normals = problem.target, problem.target_normals
+    method, epsilon, tolerance = problem.method, problem.epsilon, problem.tolerance
     batch = source.shape[0]
     device = source.device
-    search = NearestNeighbors(target, target_valid, neighbor_search, chunk_elements)
+    search = NearestNeighbors(target, problem.target_valid, neighbor_search, chunk_elements)
     source_count = source_valid.sum(-1)
     minimum_pairs = _MIN_POINTS[method]
     accumulate = torch.float64
     if method == "plane_to_plane":
         target_covariances = _plane_covariances(target_normals.to(accumulate), epsilon)
-        source_normals = source_normals.to(accumulate)
+        source_normals = problem.source_normals.to(accumulate)
 
     def evaluate(clouds: Tensor, transform: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         moved = _transform_points(transform, source[clouds])
-        distance, index = search.query(moved, max_distance, clouds)
+        distance, index = search.query(moved, problem.max_distance, clouds)
         kept = (index >= 0) & source_valid[clouds]
         pairs = kept.sum(-1)
         squared = torch.where(kept, distance.to(accumulate) ** 2, 0.0).sum(-1)
         rmse = torch.where(pairs > 0, (squared / pairs.clamp(min=1)).sqrt(), 0.0)
         return index, kept, source_count[clouds].to(accumulate).reciprocal() * pairs, rmse
 
-    def update(clouds: Tensor, transform: Tensor, index: Tensor, kept: Tensor) -> Tensor:
+    def update(
+        clouds: Tensor, transform: Tensor, index: Tensor, kept: Tensor
+    ) -> tuple[Tensor, Tensor]:
         moved = _transform_points(transform, source[clouds].to(accumulate))
         rows = clouds.unsqueeze(-1)
         safe = index.clamp(min=0)
         matched = target[rows, safe].to(accumulate)
         weights = kept.to(accumulate)
         if method == "point_to_point":
-            return _kabsch_update(moved, matched, weights)
+            return _rigid_update(moved, matched, weights)
+        exists = torch.ones(clouds.shape, dtype=torch.bool, device=device)
         if method == "point_to_plane":
             normals = target_normals[rows, safe].to(accumulate)
-            return _point_to_plane_update(moved, matched, normals, weights)
+            return _point_to_plane_update(moved, matched, normals, weights), exists
         rotated = source_normals[clouds] @ transform[:, :3, :3].transpose(-1, -2)
-        return _plane_to_plane_update(
+        step = _plane_to_plane_update(
             moved,
             matched,
             _plane_covariances(rotated, epsilon),
             target_covariances[rows, safe],
             weights,
         )
+        return step, exists
 
-    transform = init.to(accumulate).clone()
+    transform = problem.init.to(accumulate).clone()
     everything = torch.arange(batch, device=device)
     index, kept, fitness, rmse = evaluate(everything, transform.to(source.dtype))
     iterations = torch.zeros(batch, dtype=torch.int64, device=device)
     converged = torch.zeros(batch, dtype=torch.bool, device=device)
     active = torch.ones(batch, dtype=torch.bool, device=device)
-    for _ in range(max_iterations):
+    for _ in range(problem.max_iterations):
         active &= kept.sum(-1) >= minimum_pairs
         clouds = active.nonzero().squeeze(-1)
         if clouds.numel() == 0:
             break
-        step = update(clouds, transform[clouds], index[clouds], kept[clouds])
+        step, exists = update(clouds, transform[clouds], index[clouds], kept[clouds])
+        active[clouds] = exists
+        clouds, step = clouds[exists], step[exists]
+        if clouds.numel() == 0:
+            break
         transform[clouds] = step @ transform[clouds]
         new_index, new_kept, new_fitness, new_rmse = evaluate(
             clouds, transform[clouds].to(source.dtype)
@@ -415,20 +441,8 @@ def _open3d_cloud(points: np.ndarray, normals: np.ndarray | None):
     return cloud
 
 
-def _icp_open3d(
-    source: Tensor,
-    source_valid: Tensor,
-    target: Tensor,
-    target_valid: Tensor,
-    init: Tensor,
-    method: str,
-    max_iterations: int,
-    max_distance: float,
-    tolerance: float,
-    source_normals: Tensor | None,
-    target_normals: Tensor | None,
-    epsilon: float,
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+def _icp_open3d(problem: _Problem) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    method, tolerance, max_distance = problem.method, problem.tolerance, problem.max_distance
     registration = _open3d_registration()
     if method == "point_to_point":
         estimation = registration.TransformationEstimationPointToPoint(False)
@@ -437,34 +451,38 @@ def _icp_open3d(
         estimation = registration.TransformationEstimationPointToPlane()
         register = registration.registration_icp
     else:
-        estimation = registration.TransformationEstimationForGeneralizedICP(epsilon)
+        estimation = registration.TransformationEstimationForGeneralizedICP(problem.epsilon)
         register = registration.registration_generalized_icp
     one_step = registration.ICPConvergenceCriteria(
         relative_fitness=tolerance, relative_rmse=tolerance, max_iteration=1
     )
     as_numpy = lambda value: value.detach().cpu().double().numpy()  # noqa: E731
-    batch = source.shape[0]
+    batch = problem.source.shape[0]
     transforms = np.zeros((batch, 4, 4))
     metrics = np.zeros((batch, 2))
     iterations = np.zeros(batch, dtype=np.int64)
     converged = np.zeros(batch, dtype=bool)
     for b in range(batch):
-        keep_s, keep_t = as_numpy(source_valid[b]) > 0, as_numpy(target_valid[b]) > 0
-        source_cloud = _open3d_cloud(
-            as_numpy(source[b])[keep_s],
-            None if source_normals is None else as_numpy(source_normals[b])[keep_s],
-        )
-        target_cloud = _open3d_cloud(
-            as_numpy(target[b])[keep_t],
-            None if target_normals is None else as_numpy(target_normals[b])[keep_t],
-        )
-        transform = as_numpy(init[b])
+        clouds = []
+        for points, valid, normals in (
+            (problem.source, problem.source_valid, problem.source_normals),
+            (problem.target, problem.target_valid, problem.target_normals),
+        ):
+            keep = valid[b].cpu().numpy()
+            clouds.append(
+                _open3d_cloud(
+                    as_numpy(points[b])[keep],
+                    None if normals is None else as_numpy(normals[b])[keep],
+                )
+            )
+        source_cloud, target_cloud = clouds
+        transform = as_numpy(problem.init[b])
         result = registration.evaluate_registration(
             source_cloud, target_cloud, max_distance, transform
         )
         # open3d reports neither the iteration count nor convergence, so it runs one iteration
         # per call (each call re-pairs from the transform, so the sequence is open3d's own).
-        for _ in range(max_iterations):
+        for _ in range(problem.max_iterations):
             if len(result.correspondence_set) < _MIN_POINTS[method]:
                 break
             stepped = register(
@@ -481,7 +499,7 @@ def _icp_open3d(
                 break
         transforms[b] = transform
         metrics[b] = result.inlier_rmse, result.fitness
-    as_tensor = lambda value: torch.from_numpy(value).to(source.device)  # noqa: E731
+    as_tensor = lambda value: torch.from_numpy(value).to(problem.source.device)  # noqa: E731
     return (
         as_tensor(transforms),
         as_tensor(metrics[:, 0]),
@@ -591,21 +609,13 @@ def icp(
     minimum = _MIN_POINTS[method]
     _check_counts("source", source_valid, minimum, method)
     _check_counts("target", target_valid, minimum, method)
-    normals = {}
-    for name, value, points, valid in (
-        ("source_normals", source_normals, source, source_valid),
-        ("target_normals", target_normals, target, target_valid),
-    ):
-        if value is None:
-            continue
-        value, _ = _batch_clouds(name, value, None, device)
-        if value.shape != points.shape:
-            raise ValueError(
-                f"{name}: expected the shape of its cloud {tuple(points.shape)}, "
-                f"got {tuple(value.shape)}"
-            )
-        _check_floating(name, value)
-        normals[name] = _unit_normals(name, value.to(dtype), valid)
+    given_normals = [
+        _check_normals(name, value, points, valid, dtype)
+        for name, value, points, valid in (
+            ("source_normals", source_normals, source, source_valid),
+            ("target_normals", target_normals, target, target_valid),
+        )
+    ]
     if init is None:
         init = torch.eye(4, dtype=dtype, device=device)
     else:
@@ -616,63 +626,45 @@ def icp(
     lead = torch.broadcast_shapes(source.shape[:-2], target.shape[:-2], init.shape[:-2])
 
     def flatten(value: Tensor, tail: int) -> Tensor:
-        return value.expand(*lead, *value.shape[value.ndim - tail :]).reshape(
-            -1, *value.shape[value.ndim - tail :]
-        )
+        shape = value.shape[value.ndim - tail :]
+        return value.expand(*lead, *shape).reshape(-1, *shape)
 
-    source_flat, source_valid_flat = flatten(source.to(dtype), 2), flatten(source_valid, 1)
-    target_flat, target_valid_flat = flatten(target.to(dtype), 2), flatten(target_valid, 1)
+    source_valid, target_valid = flatten(source_valid, 1), flatten(target_valid, 1)
     # Padding may hold anything; zeros keep it out of every product.
-    source_flat = torch.where(source_valid_flat.unsqueeze(-1), source_flat, 0.0)
-    target_flat = torch.where(target_valid_flat.unsqueeze(-1), target_flat, 0.0)
-    init_flat = flatten(init.to(dtype), 2)
-    source_normals_flat = target_normals_flat = None
-    if method == "plane_to_plane":
-        source_normals_flat = (
-            flatten(normals["source_normals"], 2)
-            if "source_normals" in normals
-            else estimate_normals(source_flat, num_neighbors, source_valid_flat, neighbor_search)
-        )
-    if method in ("point_to_plane", "plane_to_plane"):
-        target_normals_flat = (
-            flatten(normals["target_normals"], 2)
-            if "target_normals" in normals
-            else estimate_normals(target_flat, num_neighbors, target_valid_flat, neighbor_search)
-        )
-
+    source = torch.where(source_valid.unsqueeze(-1), flatten(source.to(dtype), 2), 0.0)
+    target = torch.where(target_valid.unsqueeze(-1), flatten(target.to(dtype), 2), 0.0)
+    normals = []
+    for needed, given, points, valid in zip(
+        (method == "plane_to_plane", method != "point_to_point"),
+        given_normals,
+        (source, target),
+        (source_valid, target_valid),
+    ):
+        if not needed:
+            normals.append(None)
+        elif given is None:
+            normals.append(estimate_normals(points, num_neighbors, valid, neighbor_search))
+        else:
+            normals.append(flatten(given, 2))
+    problem = _Problem(
+        source=source,
+        source_valid=source_valid,
+        target=target,
+        target_valid=target_valid,
+        init=flatten(init.to(dtype), 2),
+        source_normals=normals[0],
+        target_normals=normals[1],
+        method=method,
+        max_iterations=int(max_iterations),
+        max_distance=float(max_correspondence_distance),
+        tolerance=float(tolerance),
+        epsilon=float(epsilon),
+    )
     with torch.no_grad():
         if backend == "torch":
-            outputs = _icp_torch(
-                source_flat,
-                source_valid_flat,
-                target_flat,
-                target_valid_flat,
-                init_flat,
-                method,
-                int(max_iterations),
-                float(max_correspondence_distance),
-                float(tolerance),
-                source_normals_flat,
-                target_normals_flat,
-                float(epsilon),
-                neighbor_search,
-                chunk_elements,
-            )
+            outputs = _icp_torch(problem, neighbor_search, chunk_elements)
         else:
-            outputs = _icp_open3d(
-                source_flat,
-                source_valid_flat,
-                target_flat,
-                target_valid_flat,
-                init_flat,
-                method,
-                int(max_iterations),
-                float(max_correspondence_distance),
-                float(tolerance),
-                source_normals_flat,
-                target_normals_flat,
-                float(epsilon),
-            )
+            outputs = _icp_open3d(problem)
     transform, rmse, fitness, iterations, converged = outputs
     return IcpResult(
         transform=transform.to(dtype).reshape(*lead, 4, 4),
