@@ -236,10 +236,16 @@ class Symmetry:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Symmetry):
             return NotImplemented
+        # Tolerant comparison: a metres -> millimetres -> metres round trip (to_bop, from_bop)
+        # and the re-normalisation of an axis change the last bits.
         return (
             self.discrete.shape == other.discrete.shape
             and np.allclose(self.discrete, other.discrete, atol=1e-9)
-            and self.continuous == other.continuous
+            and len(self.continuous) == len(other.continuous)
+            and all(
+                np.allclose(a.axis, b.axis, atol=1e-9) and np.allclose(a.offset, b.offset, atol=1e-9)
+                for a, b in zip(self.continuous, other.continuous)
+            )
         )
 
     def __repr__(self) -> str:
@@ -248,12 +254,16 @@ class Symmetry:
 
 
 def stack_symmetries(
-    symmetries: Sequence[Symmetry], dtype: torch.dtype = torch.float32, device=None
+    symmetries: Sequence[Symmetry],
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Batch the symmetries of several objects for :func:`closest_symmetric_rotation`.
 
     Args:
         symmetries: one symmetry per batch element.
+        dtype: floating-point dtype of the results.
+        device: device of the results.
 
     Returns:
         ``axis`` of shape (B, 3) (zero rows where there is no continuous axis) and ``rotations``
@@ -300,7 +310,8 @@ def closest_symmetric_rotation(
     Args:
         R_est: estimated rotations, shape (..., 3, 3).
         R_gt: ground-truth rotations, shape (..., 3, 3).
-        axis: unit continuous axis per element, shape (..., 3); zero rows (or None) mean none.
+        axis: continuous axis per element, shape (..., 3), normalised here; zero rows (or None)
+            mean none.
         rotations: candidate discrete rotations including the identity, shape (..., K, 3, 3);
             None means the identity only. See :func:`stack_symmetries`.
 
@@ -319,16 +330,20 @@ def closest_symmetric_rotation(
         rotations = torch.eye(3, dtype=R_gt.dtype, device=R_gt.device).expand(*batch, 1, 3, 3)
     if rotations.shape[-2:] != (3, 3) or rotations.dim() < 3:
         raise ValueError(f"rotations: expected shape (..., K, 3, 3), got {tuple(rotations.shape)}")
-    cand = R_gt.unsqueeze(-3) @ rotations  # (..., K, 3, 3)
+    gt = R_gt.unsqueeze(-3)
     est = R_est.unsqueeze(-3)
+    cand = gt @ rotations  # (..., K, 3, 3)
     if axis is not None:
         if axis.shape[-1] != 3:
             raise ValueError(f"axis: expected shape (..., 3), got {tuple(axis.shape)}")
-        a = axis.unsqueeze(-2).to(cand)  # (..., 1, 3)
-        has_axis = (a.norm(dim=-1, keepdim=True) > 0.5).unsqueeze(-1)  # (..., 1, 1, 1)
-        # <M, Rot_a(theta)> = cos(theta) <M, I - a a^T> + sin(theta) <M, [a]x> + <M, a a^T>
-        # with M = cand^T est; the maximiser is theta = atan2(<M, [a]x>, <M, I - a a^T>).
-        M = cand.transpose(-1, -2) @ est
+        axis = axis.to(cand)
+        norm = axis.norm(dim=-1, keepdim=True)
+        a = (axis / norm.clamp_min(torch.finfo(cand.dtype).tiny)).unsqueeze(-2)  # (..., 1, 3)
+        has_axis = (norm > 0)[..., None, None]  # (..., 1, 1, 1)
+        # ||R_gt C D - R_est||^2 = const - 2 <C, M> with M = R_gt^T R_est D^T, and
+        # <M, Rot_a(theta)> = cos(theta) <M, I - a a^T> + sin(theta) <M, [a]x> + <M, a a^T>;
+        # the maximiser is theta = atan2(<M, [a]x>, <M, I - a a^T>).
+        M = gt.transpose(-1, -2) @ est @ rotations.transpose(-1, -2)
         aat = a.unsqueeze(-1) * a.unsqueeze(-2)
         eye = torch.eye(3, dtype=cand.dtype, device=cand.device)
         K = _skew(a)
@@ -336,7 +351,7 @@ def closest_symmetric_rotation(
         s = (M * K).sum((-1, -2))
         theta = torch.atan2(s, c)[..., None, None]
         rot = torch.cos(theta) * (eye - aat) + torch.sin(theta) * K + aat
-        cand = torch.where(has_axis, cand @ rot, cand)
+        cand = torch.where(has_axis, gt @ rot @ rotations, cand)
     dist = ((cand - est) ** 2).sum((-1, -2))
     best = dist.argmin(dim=-1)
     index = best[..., None, None, None].expand(*best.shape, 1, 3, 3)
