@@ -39,6 +39,8 @@ class ObjectModel:
         split: ``"train"`` or ``"test"`` for procedural instances (held-out shapes), ``"all"`` for
             instance-level objects.
         params: the parameters that generated the shape (procedural) or its source (imported).
+        known_diameter: the diameter stated by the model's source (BOP's models_info.json),
+            metres; None computes it from the vertices.
     """
 
     name: str
@@ -48,6 +50,7 @@ class ObjectModel:
     category: str | None = None
     split: str = "all"
     params: dict[str, Any] = field(default_factory=dict)
+    known_diameter: float | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.mesh, trimesh.Trimesh):
@@ -65,6 +68,12 @@ class ObjectModel:
         self._extents = bounds[1] - bounds[0]
         if np.linalg.norm(self._extents) <= 0:
             raise ValueError(f"mesh of {self.name!r}: the mesh has zero extent")
+        if self.known_diameter is not None:
+            if not (np.isfinite(self.known_diameter) and self.known_diameter > 0):
+                raise ValueError(
+                    f"known_diameter of {self.name!r}: expected a positive length, got {self.known_diameter}"
+                )
+            self._diameter = float(self.known_diameter)
 
     @property
     def center(self) -> np.ndarray:

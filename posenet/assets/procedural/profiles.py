@@ -1,4 +1,4 @@
-"""Planar polylines for procedural shapes: rounded corners and the validity of revolution profiles.
+"""Planar polylines for procedural shapes: filleted corners and the validity of revolution profiles.
 
 A revolution profile is a polyline of ``(radius, height)`` points in the half plane
 ``radius >= 0``. It starts and ends on the axis (radius 0) and stays off the axis in between, so
@@ -24,13 +24,13 @@ def round_corners(
     corner_lengths: Sequence[float] | np.ndarray,
     samples: int = 5,
 ) -> np.ndarray:
-    """Replace the interior corners of a polyline by quadratic Bezier arcs.
+    """Replace the interior corners of a polyline by circular arcs (fillets).
 
     The corner at ``points[i]`` is cut at the two points that lie ``corner_lengths[i]`` along
-    its two segments, and the cut is bridged by the quadratic Bezier curve with the corner as
-    its control point, which is tangent to both segments (G1). Lengths are clipped to just
-    under half of each adjacent segment so neighbouring arcs never overlap; a length of 0 keeps
-    the corner sharp.
+    its two segments, and the cut is bridged by the circular arc tangent to both segments there
+    (radius ``length / tan(turn / 2)`` for a turn of angle ``turn``). Lengths are clipped to
+    just under half of each adjacent segment so neighbouring arcs never overlap; a length of 0,
+    or a corner without a turn, stays as it is.
 
     Args:
         points: polyline vertices, shape (K, 2), K >= 2.
@@ -54,19 +54,33 @@ def round_corners(
         raise ValueError(f"corner_lengths: expected values >= 0, got {lengths.tolist()}")
     if samples < 2:
         raise ValueError(f"samples: expected >= 2, got {samples}")
-    t = np.linspace(0.0, 1.0, samples)[:, None]
+    fraction = np.linspace(0.0, 1.0, samples)
     out = [pts[0]]
     for i in range(1, len(pts) - 1):
         before, corner, after = pts[i - 1], pts[i], pts[i + 1]
         len_in = float(np.linalg.norm(corner - before))
         len_out = float(np.linalg.norm(after - corner))
+        if len_in == 0.0 or len_out == 0.0:
+            raise ValueError(f"points: point {i} coincides with a neighbour: {corner.tolist()}")
+        u_in, u_out = (corner - before) / len_in, (after - corner) / len_out
+        cross = u_in[0] * u_out[1] - u_in[1] * u_out[0]
+        turn = float(np.arctan2(cross, np.dot(u_in, u_out)))
         cut = min(float(lengths[i]), _MAX_SEGMENT_SHARE * len_in, _MAX_SEGMENT_SHARE * len_out)
-        if cut <= 0.0:
+        if cut <= 0.0 or abs(turn) < 1e-9:
             out.append(corner)
             continue
-        start = corner + (before - corner) * (cut / len_in)
-        end = corner + (after - corner) * (cut / len_out)
-        out.extend((1 - t) ** 2 * start + 2 * t * (1 - t) * corner + t**2 * end)
+        start = corner - cut * u_in
+        radius = cut / np.tan(0.5 * abs(turn))
+        # The centre lies on the inner side of the turn, one radius from the tangent point.
+        normal = np.sign(turn) * np.array([-u_in[1], u_in[0]])
+        centre = start + radius * normal
+        offset = start - centre
+        angle = turn * fraction
+        cos, sin = np.cos(angle)[:, None], np.sin(angle)[:, None]
+        rotated = np.concatenate(
+            [cos * offset[0] - sin * offset[1], sin * offset[0] + cos * offset[1]], axis=1
+        )
+        out.extend(centre + rotated)
     out.append(pts[-1])
     return np.asarray(out)
 

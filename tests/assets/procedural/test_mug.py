@@ -1,0 +1,80 @@
+"""Mug conventions: origin on the body axis, opening toward +y, handle toward -x."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .conftest import RAY_TESTED, axis_ray_hits, components, instances, winding_numbers
+
+
+def _radius(points: np.ndarray) -> np.ndarray:
+    return np.hypot(points[:, 0], points[:, 2])
+
+
+def test_body_within_body_outer_radius_and_handle_beyond_it_toward_minus_x():
+    for model in instances("mug"):
+        body, handle = components(model.mesh)
+        limit = model.params["body_outer_radius"]
+        body_radius = _radius(np.asarray(body.vertices))
+        assert body_radius.max() <= limit + 1e-12, model.name
+        # The bound is the wider end's radius; rounding that end keeps the body just inside it.
+        assert body_radius.max() > limit - 1e-3, model.name
+        points = model.sample_points(3000, seed=2)
+        beyond = points[_radius(points) > limit]
+        assert len(beyond) > 30, model.name
+        assert np.all(beyond[:, 0] < 0), model.name
+        # The handle lies in the x-y plane, centred on z = 0.
+        handle_vertices = np.asarray(handle.vertices)
+        np.testing.assert_allclose(handle_vertices[:, 2].max(), -handle_vertices[:, 2].min(), atol=1e-12)
+
+
+def test_origin_on_body_axis():
+    for model in instances("mug"):
+        body, _ = components(model.mesh)
+        lo, hi = body.bounds
+        np.testing.assert_allclose(0.5 * (lo + hi)[[0, 2]], 0.0, atol=1e-12)
+        assert model.center[0] < 0
+
+
+def test_cavity_opens_toward_plus_y():
+    for model in instances("mug")[:RAY_TESTED]:
+        body, _ = components(model.mesh)
+        lo, hi = body.bounds[:, 1]
+        hits = axis_ray_hits(body, from_above=True)
+        # From above the axis falls through the open top to the inner bottom.
+        assert len(hits) == 2, model.name
+        np.testing.assert_allclose(hits[0] - lo, model.params["bottom_thickness"], atol=1e-9)
+        np.testing.assert_allclose(hits[1], lo, atol=1e-9)
+        assert not body.contains([[0.0, hi - 1e-3, 0.0]])[0]
+
+
+def test_handle_ends_hidden_in_the_wall():
+    # Every handle vertex is either inside the body's material or outside its convex hull: the
+    # handle never pokes into the cavity or out of the wall's inner face.
+    for model in instances("mug")[:RAY_TESTED]:
+        body, handle = components(model.mesh)
+        vertices = np.asarray(handle.vertices)
+        in_material = body.contains(vertices)
+        in_hull = body.convex_hull.contains(vertices)
+        assert np.all(in_material | ~in_hull), model.name
+        assert in_material.sum() >= 2 * 12, model.name
+
+
+def test_handle_tube_does_not_fold():
+    # Where a swept tube bends tighter than its thickness its surface crosses itself: points
+    # just outside some faces are enclosed by the surface (winding number 1, not 0). The
+    # tightest corners come with the lowest roundness; those instances are checked.
+    hardest = sorted(instances("mug"), key=lambda m: m.params["handle_roundness"])[:8]
+    for model in hardest:
+        _, handle = components(model.mesh)
+        centres, normals = handle.triangles_center, handle.face_normals
+        np.testing.assert_allclose(winding_numbers(handle, centres + 1e-4 * normals), 0.0, atol=1e-6)
+        np.testing.assert_allclose(winding_numbers(handle, centres - 1e-4 * normals), 1.0, atol=1e-6)
+
+
+def test_handle_shapes_vary():
+    reach = []
+    for model in instances("mug"):
+        _, handle = components(model.mesh)
+        reach.append(-handle.bounds[0, 0] - model.params["body_outer_radius"])
+    assert max(reach) > 1.8 * min(reach)
