@@ -323,7 +323,8 @@ def recall_curve(errors: Tensor, thresholds: Tensor) -> Tensor:
         thresholds = thresholds.unsqueeze(-1)
     if thresholds.dim() != 2 or thresholds.shape[-1] not in (1, errors.numel()):
         raise ValueError(
-            f"thresholds: expected shape (T,) or (T, {errors.numel()}), got {tuple(thresholds.shape)}"
+            f"thresholds: expected shape (T,) or (T, {errors.numel()}), "
+            f"got {tuple(thresholds.shape)}"
         )
     return (errors < thresholds).to(errors.dtype).mean(-1)
 
@@ -373,7 +374,9 @@ def vsd_recall(errors: Tensor, thetas: Iterable[float] = VSD_THETAS) -> Tensor:
         the recall, shape (T_tau, T_theta).
     """
     if errors.dim() != 2 or errors.shape[0] == 0:
-        raise ValueError(f"errors: expected shape (N, T_tau) with N >= 1, got {tuple(errors.shape)}")
+        raise ValueError(
+            f"errors: expected shape (N, T_tau) with N >= 1, got {tuple(errors.shape)}"
+        )
     theta = torch.as_tensor(list(thetas), dtype=errors.dtype, device=errors.device)
     return torch.stack([recall_curve(column, theta) for column in errors.unbind(-1)])
 
@@ -560,14 +563,18 @@ def read_bop_results(path: str | os.PathLike) -> list[BopResult]:
     lines = text.splitlines()
     if not lines or lines[0].strip() != BOP_RESULTS_HEADER:
         found = lines[0].strip() if lines else "an empty file"
-        raise BopResultsError(f"{path}:1: expected the header {BOP_RESULTS_HEADER!r}, got {found!r}")
+        raise BopResultsError(
+            f"{path}:1: expected the header {BOP_RESULTS_HEADER!r}, got {found!r}"
+        )
     rows = []
     for number, line in enumerate(lines[1:], start=2):
         if not line.strip():
             continue
         fields = line.split(",")
         if len(fields) != 7:
-            raise BopResultsError(f"{path}:{number}: expected 7 comma-separated fields, got {len(fields)}")
+            raise BopResultsError(
+                f"{path}:{number}: expected 7 comma-separated fields, got {len(fields)}"
+            )
         try:
             R = np.array(fields[4].split(), dtype=np.float64)
             t = np.array(fields[5].split(), dtype=np.float64)

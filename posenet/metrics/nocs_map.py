@@ -125,8 +125,14 @@ def _nearest_rotation(R: np.ndarray, name: str) -> np.ndarray:
 
 
 def _class_id(value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value not in CATEGORIES:
-        raise ValueError(f"class_id: expected one of {dict(sorted(CATEGORIES.items()))}, got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or value not in CATEGORIES
+    ):
+        raise ValueError(
+            f"class_id: expected one of {dict(sorted(CATEGORIES.items()))}, got {value!r}"
+        )
     return int(value)
 
 
@@ -146,7 +152,9 @@ def _split_similarity(RT: Any, scales: Any) -> tuple[np.ndarray, np.ndarray, np.
         raise ValueError("RT, scales: expected finite values (mark a failed fit with failed=True)")
     det = np.linalg.det(RT[:3, :3])
     if det <= 0:
-        raise ValueError(f"RT: expected a similarity with positive scale, got determinant {det:.3g}")
+        raise ValueError(
+            f"RT: expected a similarity with positive scale, got determinant {det:.3g}"
+        )
     scale = float(np.cbrt(det))
     return RT[:3, :3] / scale, RT[:3, 3].copy(), scale * scales
 
@@ -183,7 +191,9 @@ class NocsPrediction:
         if usable:
             R = _nearest_rotation(R, "R")
             if np.any(size <= 0):
-                raise ValueError(f"size: expected positive side lengths in metres, got {size.tolist()}")
+                raise ValueError(
+                    f"size: expected positive side lengths in metres, got {size.tolist()}"
+                )
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "size", size)
@@ -300,7 +310,8 @@ def symmetric_box_iou(
     size_pred, size_gt = np.asarray(size_pred, np.float64), np.asarray(size_gt, np.float64)
     if pose_pred.ndim != 3 or pose_pred.shape[1:] != (4, 4) or pose_gt.shape != pose_pred.shape:
         raise ValueError(
-            f"pose_pred, pose_gt: expected shape (N, 4, 4) each, got {pose_pred.shape} and {pose_gt.shape}"
+            "pose_pred, pose_gt: expected shape (N, 4, 4) each, "
+            f"got {pose_pred.shape} and {pose_gt.shape}"
         )
     count = pose_pred.shape[0]
     if count == 0:
@@ -311,7 +322,10 @@ def symmetric_box_iou(
         turned[..., :3, :3] = pose_pred[:, None, :3, :3] @ _y_rotations(angle)
         return box3d_iou(turned, size_pred[:, None], pose_gt[:, None], size_gt[:, None])
 
-    grid = np.broadcast_to(np.pi * np.arange(_SYMMETRY_GRID_STEPS) / _SYMMETRY_GRID_STEPS, (count, _SYMMETRY_GRID_STEPS))
+    grid = np.broadcast_to(
+        np.pi * np.arange(_SYMMETRY_GRID_STEPS) / _SYMMETRY_GRID_STEPS,
+        (count, _SYMMETRY_GRID_STEPS),
+    )
     # The ground-truth x and z axes in the prediction's frame; R_y(a) e_x = (cos a, 0, -sin a).
     axes = np.swapaxes(pose_pred[:, :3, :3], -1, -2) @ pose_gt[:, :3, :3]
     align = np.stack([np.arctan2(-axes[:, 2, k], axes[:, 0, k]) for k in (0, 2)], axis=1)
@@ -633,7 +647,8 @@ class NocsMapResult:
             "mode": self.mode,
             "mAP": {k: clean(v) for k, v in self.summary().items()},
             "per_class": {
-                name: {k: clean(v) for k, v in row.items()} for name, row in self.per_class().items()
+                name: {k: clean(v) for k, v in row.items()}
+                for name, row in self.per_class().items()
             },
             "num_ground_truths": dict(self.num_ground_truths),
             "num_pose_ground_truths": dict(self.num_pose_ground_truths),
@@ -664,7 +679,9 @@ class _ClassPool:
 
 def _check_items(mapping: Any, name: str, kind: type) -> dict[str, list]:
     if not isinstance(mapping, Mapping):
-        raise ValueError(f"{name}: expected a mapping image id -> list, got {type(mapping).__name__}")
+        raise ValueError(
+            f"{name}: expected a mapping image id -> list, got {type(mapping).__name__}"
+        )
     checked = {}
     for image_id, items in mapping.items():
         if not isinstance(items, Sequence) or isinstance(items, str):
@@ -672,7 +689,8 @@ def _check_items(mapping: Any, name: str, kind: type) -> dict[str, list]:
         for k, item in enumerate(items):
             if not isinstance(item, kind):
                 raise ValueError(
-                    f"{name}[{image_id!r}][{k}]: expected a {kind.__name__}, got {type(item).__name__}"
+                    f"{name}[{image_id!r}][{k}]: expected a {kind.__name__}, "
+                    f"got {type(item).__name__}"
                 )
         checked[image_id] = list(items)
     return checked
@@ -724,7 +742,9 @@ def compute_nocs_map(
     if not iou_list or any(not 0.0 <= v <= 1.0 for v in iou_list):
         raise ValueError(f"iou_thresholds: expected values in [0, 1], got {list(iou_list)}")
     if not pose_list or any(not (d >= 0 and c >= 0) for d, c in pose_list):
-        raise ValueError(f"pose_thresholds: expected non-negative (degrees, cm), got {list(pose_list)}")
+        raise ValueError(
+            f"pose_thresholds: expected non-negative (degrees, cm), got {list(pose_list)}"
+        )
 
     iou_sweep = np.round(np.linspace(0.0, 1.0, 101), 2) if sweeps else np.zeros(0)
     degree_sweep = np.arange(0.0, 61.0) if sweeps else np.zeros(0)
@@ -792,10 +812,20 @@ def compute_nocs_map(
     for row, cid in enumerate(_CLASS_IDS):
         pool = pools[cid]
         for ap, scores, matched, num_gt, criteria in (
-            (iou_ap, pool.iou_scores, pool.iou_matched, pool.num_gt,
-             [_iou_name(v) for v in iou_list]),
-            (pose_ap, pool.pose_scores, pool.pose_matched, pool.num_pose_gt,
-             [_pose_name(d, c) for d, c in pose_list]),
+            (
+                iou_ap,
+                pool.iou_scores,
+                pool.iou_matched,
+                pool.num_gt,
+                [_iou_name(v) for v in iou_list],
+            ),
+            (
+                pose_ap,
+                pool.pose_scores,
+                pool.pose_matched,
+                pool.num_pose_gt,
+                [_pose_name(d, c) for d, c in pose_list],
+            ),
         ):
             flat_scores = np.concatenate(scores) if scores else np.zeros(0)
             flat_matched = (
@@ -881,7 +911,11 @@ def write_nocs_results(
     if predictions is None and ground_truths is None:
         raise ValueError("predictions, ground_truths: expected at least one of them, got neither")
     preds = _check_items(predictions or {}, "predictions", NocsPrediction)
-    gts = None if ground_truths is None else _check_items(ground_truths, "ground_truths", NocsGroundTruth)
+    gts = (
+        None
+        if ground_truths is None
+        else _check_items(ground_truths, "ground_truths", NocsGroundTruth)
+    )
     if gts is not None:
         unknown = sorted(set(preds) - set(gts))
         if unknown:
@@ -962,14 +996,20 @@ def read_nocs_results(
         found = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise NocsResultsError(f"{path}: expected format {NOCS_RESULTS_FORMAT!r}, got {found!r}")
     if payload.get("version") != _VERSION:
-        raise NocsResultsError(f"{path}: expected version {_VERSION}, got {payload.get('version')!r}")
+        raise NocsResultsError(
+            f"{path}: expected version {_VERSION}, got {payload.get('version')!r}"
+        )
     images = payload.get("images")
     if not isinstance(images, dict):
         raise NocsResultsError(f"{path}: expected 'images' to be an object of image id -> entry")
-    with_gt = {image_id for image_id, e in images.items() if isinstance(e, dict) and "ground_truths" in e}
+    with_gt = {
+        image_id for image_id, e in images.items() if isinstance(e, dict) and "ground_truths" in e
+    }
     if with_gt and len(with_gt) != len(images):
         missing = sorted(set(images) - with_gt)[:5]
-        raise NocsResultsError(f"{path}: images without 'ground_truths' in a file that has them: {missing}")
+        raise NocsResultsError(
+            f"{path}: images without 'ground_truths' in a file that has them: {missing}"
+        )
     predictions: dict[str, list[NocsPrediction]] = {}
     ground_truths: dict[str, list[NocsGroundTruth]] | None = {} if with_gt else None
     for image_id, entry in images.items():

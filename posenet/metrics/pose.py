@@ -43,6 +43,11 @@ __all__ = [
 _MAX_PAIRWISE = 2**24
 
 
+def _mark_failed(error: Tensor, finite: Tensor) -> Tensor:
+    """``error`` where the estimate is finite, inf (a miss) where it failed."""
+    return torch.where(finite, error, torch.full_like(error, math.inf))
+
+
 def _vector_angle(u: Tensor, v: Tensor) -> Tensor:
     # atan2 of the sine and cosine is accurate at 0 and pi, where acos of the dot product is not.
     return torch.atan2(torch.linalg.vector_norm(torch.linalg.cross(u, v), dim=-1), (u * v).sum(-1))
@@ -99,8 +104,7 @@ def symmetric_rotation_error(
         a_est = (est_k @ rotations.transpose(-1, -2) @ a[..., None, :, None]).squeeze(-1)
         axis_error = _vector_angle(a_gt, a_est).amin(-1)
         error = torch.where(norm.squeeze(-1) > 0.5, axis_error, error)
-    error, finite = torch.broadcast_tensors(error, finite)
-    return torch.where(finite, error, torch.full_like(error, math.inf))
+    return _mark_failed(*torch.broadcast_tensors(error, finite))
 
 
 def rotation_error(R_est: Tensor, R_gt: Tensor, symmetry: Symmetry | None = None) -> Tensor:
@@ -148,12 +152,7 @@ def translation_error(t_est: Tensor, t_gt: Tensor) -> Tensor:
     check_shape(t_gt, "t_gt", (3,))
     check_finite(t_gt, "t_gt")
     error = torch.linalg.vector_norm(torch.nan_to_num(t_est) - t_gt, dim=-1)
-    finite = t_est.isfinite().all(-1).expand_as(error)
-    return torch.where(finite, error, torch.full_like(error, math.inf))
-
-
-def _mark_failed(error: Tensor, finite: Tensor) -> Tensor:
-    return torch.where(finite, error, torch.full_like(error, math.inf))
+    return _mark_failed(error, t_est.isfinite().all(-1).expand_as(error))
 
 
 def add(R_est: Tensor, t_est: Tensor, R_gt: Tensor, t_gt: Tensor, points: Tensor) -> Tensor:

@@ -64,7 +64,9 @@ class PoseAccuracy(Metric):
         self.add_state("rotation_errors", default=[], dist_reduce_fx="cat")
         self.add_state("translation_errors", default=[], dist_reduce_fx="cat")
         self.add_state(
-            "within_counts", default=torch.zeros(len(self.thresholds), dtype=torch.long), dist_reduce_fx="sum"
+            "within_counts",
+            default=torch.zeros(len(self.thresholds), dtype=torch.long),
+            dist_reduce_fx="sum",
         )
         self.add_state("total", default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("failures", default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")

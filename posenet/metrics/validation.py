@@ -53,12 +53,18 @@ def check_pose_arguments(
     check_shape(t_gt, "t_gt", (3,))
     check_shape(points, "points", (3,))
     if points.dim() < 2 or points.shape[-2] < 1:
-        raise ValueError(f"points: expected shape (..., N, 3) with N >= 1, got {tuple(points.shape)}")
+        raise ValueError(
+            f"points: expected shape (..., N, 3) with N >= 1, got {tuple(points.shape)}"
+        )
     for x, name in ((R_gt, "R_gt"), (t_gt, "t_gt"), (points, "points")):
         check_finite(x, name)
     finite = R_est.isfinite().flatten(-2).all(-1) & t_est.isfinite().all(-1)
     batch = (
-        R_est.shape[:-2], t_est.shape[:-1], R_gt.shape[:-2], t_gt.shape[:-1], points.shape[:-2]
+        R_est.shape[:-2],
+        t_est.shape[:-1],
+        R_gt.shape[:-2],
+        t_gt.shape[:-1],
+        points.shape[:-2],
     )
     finite = finite.expand(torch.broadcast_shapes(*batch))
     R_safe = torch.where(finite[..., None, None], R_est, R_gt)

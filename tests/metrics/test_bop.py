@@ -47,6 +47,7 @@ def model_points(n: int = 200, seed: int = 0) -> np.ndarray:
 
 def brute_force(R_e, t_e, R_g, t_g, pts, transforms, K=None):
     """BOP's loop over symmetries, written out with numpy (and cv2 for the projection)."""
+
     def image(R, t):
         if K is None:
             return pts @ R.T + t
@@ -174,9 +175,7 @@ def test_missed_target_lowers_recall_and_thresholds_are_strict():
     expected = [0.25] + [0.5] + [0.75] * 8
     np.testing.assert_allclose(curve.numpy(), expected)
     assert len(MSSD_THRESHOLDS) == len(MSPD_THRESHOLDS) == 10
-    assert mspd_recall(torch.tensor([4.9, 50.0, math.inf])).tolist() == pytest.approx(
-        [1 / 3] * 10
-    )
+    assert mspd_recall(torch.tensor([4.9, 50.0, math.inf])).tolist() == pytest.approx([1 / 3] * 10)
     per_target = recall_curve(errors, torch.tensor([[0.01, 0.01, 0.02, 1.0]]))
     assert per_target.tolist() == [0.75]
     recall = bop_average_recall(errors, torch.tensor([0.0, 0.0, 0.0, math.inf]), diameters)
@@ -239,11 +238,49 @@ def test_vsd_batched_and_recall_shape():
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda: vsd(torch.zeros(4, 4), torch.zeros(4, 5), torch.zeros(4, 4), K_SMALL, 0.1), "image size"),
-        (lambda: vsd(torch.zeros(4, 4), torch.zeros(4, 4), torch.zeros(4, 4), K_SMALL, 0.1, visibility="x"), "visibility"),
-        (lambda: vsd(torch.zeros(4, 4), torch.zeros(4, 4), torch.zeros(4, 4), K_SMALL, -1.0), "diameter"),
-        (lambda: mspd(torch.eye(3), torch.ones(3), torch.eye(3), torch.ones(3), torch.zeros(2, 3), np.eye(4)[None], K640, 0), "image_width"),
-        (lambda: mssd(torch.eye(3), torch.ones(3), torch.eye(3), torch.ones(3), torch.zeros(2, 3), np.eye(3)), "symmetry_transforms"),
+        (
+            lambda: vsd(torch.zeros(4, 4), torch.zeros(4, 5), torch.zeros(4, 4), K_SMALL, 0.1),
+            "image size",
+        ),
+        (
+            lambda: vsd(
+                torch.zeros(4, 4),
+                torch.zeros(4, 4),
+                torch.zeros(4, 4),
+                K_SMALL,
+                0.1,
+                visibility="x",
+            ),
+            "visibility",
+        ),
+        (
+            lambda: vsd(torch.zeros(4, 4), torch.zeros(4, 4), torch.zeros(4, 4), K_SMALL, -1.0),
+            "diameter",
+        ),
+        (
+            lambda: mspd(
+                torch.eye(3),
+                torch.ones(3),
+                torch.eye(3),
+                torch.ones(3),
+                torch.zeros(2, 3),
+                np.eye(4)[None],
+                K640,
+                0,
+            ),
+            "image_width",
+        ),
+        (
+            lambda: mssd(
+                torch.eye(3),
+                torch.ones(3),
+                torch.eye(3),
+                torch.ones(3),
+                torch.zeros(2, 3),
+                np.eye(3),
+            ),
+            "symmetry_transforms",
+        ),
         (lambda: mssd_recall(torch.zeros(2), 0.0), "diameters"),
         (lambda: recall_curve(torch.zeros(0), torch.ones(3)), "errors"),
     ],
@@ -287,8 +324,14 @@ def test_reads_a_handwritten_bop_file(tmp_path):
     [
         ("scene,im\n", r":1: expected the header"),
         (BOP_RESULTS_HEADER + "\n1,2,3,0.5,1 0 0 0 1 0 0 0 1,1 2 3\n", r":2: expected 7"),
-        (BOP_RESULTS_HEADER + "\n1,2,3,0.5,1 0 0 0 1 0 0 0 1,1 2 3,0\n1,2,3,0.5,1 0 0,1 2 3,0\n", r":3: R: expected 9"),
-        (BOP_RESULTS_HEADER + "\n1,2,3,0.5,2 0 0 0 1 0 0 0 1,1 2 3,0\n", r":2: R: expected a rotation"),
+        (
+            BOP_RESULTS_HEADER + "\n1,2,3,0.5,1 0 0 0 1 0 0 0 1,1 2 3,0\n1,2,3,0.5,1 0 0,1 2 3,0\n",
+            r":3: R: expected 9",
+        ),
+        (
+            BOP_RESULTS_HEADER + "\n1,2,3,0.5,2 0 0 0 1 0 0 0 1,1 2 3,0\n",
+            r":2: R: expected a rotation",
+        ),
         (BOP_RESULTS_HEADER + "\n1,2,x,0.5,1 0 0 0 1 0 0 0 1,1 2 3,0\n", r":2: invalid literal"),
         (BOP_RESULTS_HEADER + "\n1,2,3,nan,1 0 0 0 1 0 0 0 1,1 2 3,0\n", r":2: score"),
     ],

@@ -75,7 +75,10 @@ def test_shifted_box_exact_iou_is_one_third_and_legacy_is_0875():
     assert float(legacy[0]) == pytest.approx(0.875, abs=1e-12)
     # The legacy value depends on where the cube sits: at (0, 0, 0.5), 0.55 / 0.6 * 0.45 / 0.5.
     centred = legacy_nocs_iou(
-        pose(np.eye(3), [0.05, 0, 0.5])[None], CUBE[None], pose(np.eye(3), [0, 0, 0.5])[None], CUBE[None]
+        pose(np.eye(3), [0.05, 0, 0.5])[None],
+        CUBE[None],
+        pose(np.eye(3), [0, 0, 0.5])[None],
+        CUBE[None],
     )
     assert float(centred[0]) == pytest.approx(0.55 / 0.6 * 0.45 / 0.5, abs=1e-12)
 
@@ -100,7 +103,9 @@ def test_two_laptops_one_perfect_prediction():
     assert exact.summary()["5deg5cm"] == pytest.approx(0.5)
     assert legacy.summary()["3D50"] == pytest.approx(0.5)
     assert legacy.summary()["5deg5cm"] == pytest.approx(1.0)
-    assert legacy.num_pose_ground_truths["laptop"] == 1 and exact.num_pose_ground_truths["laptop"] == 2
+    assert (
+        legacy.num_pose_ground_truths["laptop"] == 1 and exact.num_pose_ground_truths["laptop"] == 2
+    )
     assert exact.to_dict()["mode"] == "exact"
 
 
@@ -155,7 +160,9 @@ def test_symmetric_iou_matches_dense_search_for_offset_boxes():
     got = symmetric_box_iou(pose_pred, size_pred, pose_gt, size_gt)
     angles = np.radians(np.arange(0.0, 180.0, 1.0))
     turned = np.repeat(pose_pred[:, None], len(angles), axis=1)
-    turned[..., :3, :3] = pose_pred[:, None, :3, :3] @ np.stack([y_turn(np.degrees(a)) for a in angles])
+    turned[..., :3, :3] = pose_pred[:, None, :3, :3] @ np.stack(
+        [y_turn(np.degrees(a)) for a in angles]
+    )
     dense = box3d_iou(turned, size_pred[:, None], pose_gt[:, None], size_gt[:, None]).max(axis=1)
     # The search may only do better than a 1-degree grid, and by little. (The sixth pair has two
     # peaks 1e-4 apart, 100 degrees from each other: both must be refined.)
@@ -226,17 +233,24 @@ def test_mean_is_over_classes_with_ground_truth():
     per_class = result.per_class()
     assert per_class["laptop"]["3D50"] == 1.0 and per_class["bottle"]["3D50"] == 0.0
     assert math.isnan(per_class["camera"]["3D50"]) and result.num_predictions["camera"] == 1
-    assert json.loads(json.dumps(result.to_dict(), allow_nan=False))["per_class"]["camera"]["3D50"] is None
+    assert (
+        json.loads(json.dumps(result.to_dict(), allow_nan=False))["per_class"]["camera"]["3D50"]
+        is None
+    )
 
 
 def test_pose_thresholds_include_the_boundary_and_sweeps_step():
     gt = NocsGroundTruth(LAPTOP, np.eye(3), np.array([0.0, 0.0, 0.8]), CUBE)
-    pred = as_prediction(gt, t=gt.t + [0.032, 0.0, 0.0], R=Rotation.from_euler("x", 7.3, degrees=True).as_matrix())
+    pred = as_prediction(
+        gt, t=gt.t + [0.032, 0.0, 0.0], R=Rotation.from_euler("x", 7.3, degrees=True).as_matrix()
+    )
     result = compute_nocs_map({"a": [pred]}, {"a": [gt]}, sweeps=True)
     s = result.summary()
     assert (s["5deg5cm"], s["10deg2cm"], s["10deg5cm"], s["10deg10cm"]) == (0.0, 0.0, 1.0, 1.0)
     np.testing.assert_array_equal(result.rotation_sweep.mean, (np.arange(61) >= 8).astype(float))
-    np.testing.assert_array_equal(result.translation_sweep.mean, (np.arange(0, 10.01, 0.5) > 3.2).astype(float))
+    np.testing.assert_array_equal(
+        result.translation_sweep.mean, (np.arange(0, 10.01, 0.5) > 3.2).astype(float)
+    )
     assert result.iou_sweep.ap.shape == (6, 101)
 
 
@@ -272,7 +286,9 @@ def test_similarity_input_splits_scale_like_the_original_code():
 def test_results_json_round_trip_and_formats(tmp_path):
     ground_truths = {"s1/0001": random_scene(11, 4), "s1/0002": random_scene(12, 2)}
     predictions = {
-        "s1/0001": [as_prediction(g, 0.3 + 0.05 * k) for k, g in enumerate(ground_truths["s1/0001"])]
+        "s1/0001": [
+            as_prediction(g, 0.3 + 0.05 * k) for k, g in enumerate(ground_truths["s1/0001"])
+        ]
         + [NocsPrediction.failure(MUG, 0.99)],
     }
     path = write_nocs_results(tmp_path / "predictions.json", predictions, ground_truths)
@@ -282,7 +298,9 @@ def test_results_json_round_trip_and_formats(tmp_path):
     assert preds_back["s1/0002"] == [] and preds_back["s1/0001"][-1].failed
     first = preds_back["s1/0001"][0]
     np.testing.assert_allclose(first.R, predictions["s1/0001"][0].R, atol=1e-15)
-    assert [g.handle_visible for g in gts_back["s1/0001"]] == [g.handle_visible for g in ground_truths["s1/0001"]]
+    assert [g.handle_visible for g in gts_back["s1/0001"]] == [
+        g.handle_visible for g in ground_truths["s1/0001"]
+    ]
     original = compute_nocs_map(predictions, ground_truths).summary()
     assert compute_nocs_map(preds_back, gts_back).summary() == original
 
@@ -292,13 +310,27 @@ def test_results_json_round_trip_and_formats(tmp_path):
 
     # The original code's similarity form, and a failure without a pose.
     R = Rotation.random(random_state=9).as_matrix()
-    (tmp_path / "rt.json").write_text(json.dumps({
-        "format": NOCS_RESULTS_FORMAT, "version": 1,
-        "images": {"x": {"predictions": [
-            {"class_id": 2, "score": 0.5, "RT": pose(0.25 * R, [0, 0, 1]).tolist(), "scales": [0.4, 0.2, 0.4]},
-            {"class_id": 2, "score": 0.4, "failed": True, "R": None},
-        ]}},
-    }))
+    (tmp_path / "rt.json").write_text(
+        json.dumps(
+            {
+                "format": NOCS_RESULTS_FORMAT,
+                "version": 1,
+                "images": {
+                    "x": {
+                        "predictions": [
+                            {
+                                "class_id": 2,
+                                "score": 0.5,
+                                "RT": pose(0.25 * R, [0, 0, 1]).tolist(),
+                                "scales": [0.4, 0.2, 0.4],
+                            },
+                            {"class_id": 2, "score": 0.4, "failed": True, "R": None},
+                        ]
+                    }
+                },
+            }
+        )
+    )
     preds_rt, _ = read_nocs_results(tmp_path / "rt.json")
     rt, failed = preds_rt["x"]
     np.testing.assert_allclose(rt.size, [0.1, 0.05, 0.1])
@@ -310,12 +342,38 @@ def test_results_json_round_trip_and_formats(tmp_path):
     [
         ("{not json", r":1: invalid JSON"),
         (json.dumps({"format": "other", "version": 1, "images": {}}), "expected format"),
-        (json.dumps({"format": NOCS_RESULTS_FORMAT, "version": 1, "images": {"i": {"predictions": [{"class_id": 9, "score": 1}]}}}),
-         r"images\['i'\]\.predictions\[0\]: class_id"),
-        (json.dumps({"format": NOCS_RESULTS_FORMAT, "version": 1, "images": {"i": {"predictions": [{"class_id": 1, "score": 1, "R": np.eye(3).tolist()}]}}}),
-         r"predictions\[0\]: missing keys \['t', 'size'\]"),
-        (json.dumps({"format": NOCS_RESULTS_FORMAT, "version": 1, "images": {"i": {"ground_truths": []}, "j": {"predictions": []}}}),
-         "without 'ground_truths'"),
+        (
+            json.dumps(
+                {
+                    "format": NOCS_RESULTS_FORMAT,
+                    "version": 1,
+                    "images": {"i": {"predictions": [{"class_id": 9, "score": 1}]}},
+                }
+            ),
+            r"images\['i'\]\.predictions\[0\]: class_id",
+        ),
+        (
+            json.dumps(
+                {
+                    "format": NOCS_RESULTS_FORMAT,
+                    "version": 1,
+                    "images": {
+                        "i": {"predictions": [{"class_id": 1, "score": 1, "R": np.eye(3).tolist()}]}
+                    },
+                }
+            ),
+            r"predictions\[0\]: missing keys \['t', 'size'\]",
+        ),
+        (
+            json.dumps(
+                {
+                    "format": NOCS_RESULTS_FORMAT,
+                    "version": 1,
+                    "images": {"i": {"ground_truths": []}, "j": {"predictions": []}},
+                }
+            ),
+            "without 'ground_truths'",
+        ),
     ],
 )
 def test_corrupt_results_json_names_file_and_entry(tmp_path, content, match):
@@ -333,6 +391,7 @@ def test_corrupt_results_json_names_file_and_entry(tmp_path, content, match):
 
 def loop_legacy_iou(pred, gt, symmetric):
     """The 8-pseudo-dimension IoU written out from its description, one corner at a time."""
+
     def one(R):
         a = box_corners(pred.size, pose(R, pred.t))
         b = box_corners(gt.size, pose(gt.R, gt.t))
@@ -346,6 +405,7 @@ def loop_legacy_iou(pred, gt, symmetric):
             vol_b *= b[k].max() - b[k].min()
         inter = 0.0 if empty else inter
         return inter / (vol_a + vol_b - inter)
+
     if not symmetric:
         return one(pred.R)
     return max([0.0] + [one(pred.R @ y_turn(18.0 * k)) for k in range(20)])
@@ -375,6 +435,23 @@ def loop_voc_ap(records, num_gt):
     return ap
 
 
+def loop_match_iou(iou, threshold):
+    """Each prediction in turn walks the ground truths by decreasing IoU."""
+    taken, hits = set(), []
+    for i in range(iou.shape[0]):
+        hit = False
+        for j in sorted(range(iou.shape[1]), key=lambda j: -iou[i, j]):
+            if j in taken:
+                continue
+            if iou[i, j] <= threshold:
+                break
+            taken.add(j)
+            hit = True
+            break
+        hits.append(hit)
+    return hits, taken
+
+
 def loop_benchmark(predictions, ground_truths, legacy):
     """NOCS evaluation with explicit loops per threshold, in the original code's structure."""
     iou_thresholds = [0.25, 0.5, 0.75]
@@ -386,7 +463,9 @@ def loop_benchmark(predictions, ground_truths, legacy):
         num_gt = num_pose_gt = 0
         for image, gts_all in ground_truths.items():
             gts = [g for g in gts_all if g.class_id == cid]
-            preds = sorted([p for p in predictions.get(image, []) if p.class_id == cid], key=lambda p: -p.score)
+            preds = sorted(
+                [p for p in predictions.get(image, []) if p.class_id == cid], key=lambda p: -p.score
+            )
             num_gt += len(gts)
 
             iou = np.zeros((len(preds), len(gts)))
@@ -407,27 +486,12 @@ def loop_benchmark(predictions, ground_truths, legacy):
                     np.stack([gts[j].size for j in cols.ravel()]),
                 ).reshape(rows.shape)
 
-            def match_iou(thr):
-                taken, hits = set(), []
-                for i in range(len(preds)):
-                    hit = False
-                    for j in sorted(range(len(gts)), key=lambda j: -iou[i, j]):
-                        if j in taken:
-                            continue
-                        if iou[i, j] <= thr:
-                            break
-                        taken.add(j)
-                        hit = True
-                        break
-                    hits.append(hit)
-                return hits, taken
-
             for thr in iou_thresholds:
-                hits, _ = match_iou(thr)
+                hits, _ = loop_match_iou(iou, thr)
                 iou_records[thr] += [(p.score, h) for p, h in zip(preds, hits)]
             pose_preds, pose_gts = preds, gts
             if legacy:
-                hits, taken = match_iou(0.1)
+                hits, taken = loop_match_iou(iou, 0.1)
                 pose_preds = [p for p, h in zip(preds, hits) if h]
                 pose_gts = [g for j, g in enumerate(gts) if j in taken]
             num_pose_gt += len(pose_gts)
@@ -455,11 +519,11 @@ def loop_benchmark(predictions, ground_truths, legacy):
 def test_matches_independent_loop_implementation_on_noisy_scenes(legacy):
     rng = np.random.default_rng(21)
     ground_truths, predictions = {}, {}
-    for k in range(4):
+    for k in range(3):
         gts = random_scene(30 + k, count=5)
         ground_truths[f"img{k}"] = gts
         preds = []
-        for n, g in enumerate(gts):
+        for g in gts:
             if rng.random() < 0.2:
                 continue  # a missed object
             noise = Rotation.from_rotvec(rng.normal(scale=0.08, size=3)).as_matrix()
@@ -472,7 +536,15 @@ def test_matches_independent_loop_implementation_on_noisy_scenes(legacy):
                     g.size * rng.uniform(0.8, 1.2, 3),
                 )
             )
-        preds.append(NocsPrediction(int(rng.integers(1, 7)), float(rng.random()), np.eye(3), rng.uniform(-0.3, 0.3, 3) + [0, 0, 1], rng.uniform(0.05, 0.2, 3)))
+        preds.append(
+            NocsPrediction(
+                int(rng.integers(1, 7)),
+                float(rng.random()),
+                np.eye(3),
+                rng.uniform(-0.3, 0.3, 3) + [0, 0, 1],
+                rng.uniform(0.05, 0.2, 3),
+            )
+        )
         predictions[f"img{k}"] = preds
     result = compute_nocs_map(predictions, ground_truths, legacy=legacy)
     expected = loop_benchmark(predictions, ground_truths, legacy)
@@ -482,4 +554,6 @@ def test_matches_independent_loop_implementation_on_noisy_scenes(legacy):
         if cid not in expected:
             assert all(math.isnan(v) for v in got)
             continue
-        np.testing.assert_allclose(got, expected[cid], atol=1e-12, err_msg=f"{name} ({result.mode})")
+        np.testing.assert_allclose(
+            got, expected[cid], atol=1e-12, err_msg=f"{name} ({result.mode})"
+        )

@@ -208,7 +208,9 @@ def test_adds_of_cylinder_rotated_about_its_axis_is_near_zero():
     theta = np.linspace(0, 2 * math.pi, n, endpoint=False)
     heights = np.linspace(-0.05, 0.05, 8)
     th, h = np.meshgrid(theta, heights)
-    points = torch.tensor(np.stack([radius * np.cos(th), h, radius * np.sin(th)], -1).reshape(-1, 3))
+    points = torch.tensor(
+        np.stack([radius * np.cos(th), h, radius * np.sin(th)], -1).reshape(-1, 3)
+    )
     R_gt = torch.tensor(random_rotations(1, 20)[0])
     R_est = R_gt @ torch.tensor(y_rotation(0.7314))
     t = torch.tensor([0.0, 0.0, 0.7], dtype=torch.float64)
@@ -264,7 +266,8 @@ def test_axis_error_gradcheck():
 
 def test_within_is_strict_and_converts_units():
     re = torch.tensor(
-        [math.radians(4.99), math.radians(5.0), math.radians(1.0), float("nan")], dtype=torch.float64
+        [math.radians(4.99), math.radians(5.0), math.radians(1.0), float("nan")],
+        dtype=torch.float64,
     )
     te = torch.tensor([0.0499, 0.01, 0.05, 0.0], dtype=torch.float64)
     assert within(re, te, 5.0, 5.0).tolist() == [True, False, False, False]
@@ -302,8 +305,18 @@ def test_add_s_auc_hand_computed_and_against_numerical_integration():
         (lambda: rotation_error(torch.eye(3), torch.full((3, 3), float("nan"))), "R_gt"),
         (lambda: rotation_error(torch.eye(3), torch.eye(3), "y"), "symmetry"),
         (lambda: translation_error(torch.zeros(2), torch.zeros(3)), "t_est"),
-        (lambda: add(torch.eye(3), torch.zeros(3), torch.eye(3), torch.zeros(3), torch.zeros(0, 3)), "points"),
-        (lambda: adds(torch.eye(3), torch.zeros(3), torch.eye(3), torch.zeros(3), torch.zeros(4, 2)), "points"),
+        (
+            lambda: add(
+                torch.eye(3), torch.zeros(3), torch.eye(3), torch.zeros(3), torch.zeros(0, 3)
+            ),
+            "points",
+        ),
+        (
+            lambda: adds(
+                torch.eye(3), torch.zeros(3), torch.eye(3), torch.zeros(3), torch.zeros(4, 2)
+            ),
+            "points",
+        ),
         (lambda: add_s_auc(torch.zeros(0)), "errors"),
         (lambda: add_s_auc(torch.zeros(2), max_threshold=0.0), "max_threshold"),
     ],

@@ -27,7 +27,9 @@ def batch(n: int, seed: int, dtype=torch.float64):
 
 
 def oracle(R_est, t_est, R_gt, t_gt, success):
-    rot = np.degrees(Rotation.from_matrix(R_est.numpy() @ np.swapaxes(R_gt.numpy(), 1, 2)).magnitude())
+    rot = np.degrees(
+        Rotation.from_matrix(R_est.numpy() @ np.swapaxes(R_gt.numpy(), 1, 2)).magnitude()
+    )
     trans = 100.0 * np.linalg.norm(t_est.numpy() - t_gt.numpy(), axis=1)
     ok = success.numpy()
     return {
