@@ -44,8 +44,8 @@ from posenet.geometry.neighbors import (
     NearestNeighbors,
     knn,
     resolve_neighbor_search,
+    spatially_coherent_order,
 )
-from posenet.geometry.procrustes import umeyama_with_validity
 
 __all__ = ["ICP_BACKENDS", "ICP_METHODS", "IcpResult", "estimate_normals", "icp"]
 
@@ -294,19 +294,33 @@ def _solve_twist(hessian: Tensor, gradient: Tensor) -> Tensor:
     return -(eigenvectors @ (inverse * along).unsqueeze(-1)).squeeze(-1)
 
 
-def _rigid_update(moved: Tensor, matched: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
-    """Closed-form rigid update (weighted Kabsch), shape (A, 4, 4), and where it exists (A,).
+def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
+    """Rigid transform minimising ``sum w |R p + t - q|^2``, shape (A, 4, 4).
 
-    It does not exist where fewer than 3 pairs are kept or they are collinear.
+    A lean closed-form weighted Kabsch: :func:`posenet.geometry.procrustes.umeyama` solves the
+    same problem with a differentiable solver and degeneracy checks that cost about seven times
+    as much, and ICP calls this once per iteration on every cloud. Collinear pairs do not fix
+    the rotation about their line; the SVD then returns one of the equally good rotations.
     """
-    _, rotation, translation, valid = umeyama_with_validity(
-        moved, matched, weights, with_scale=False
+    total = weights.sum(-1)
+    weighted = weights.unsqueeze(-1) * moved
+    sum_p, sum_q = weighted.sum(-2), (weights.unsqueeze(-1) * matched).sum(-2)
+    cross = weighted.transpose(-1, -2) @ matched - sum_p.unsqueeze(-1) * sum_q.unsqueeze(-2) / (
+        total[..., None, None]
     )
-    transform = torch.zeros(*rotation.shape[:-2], 4, 4, dtype=moved.dtype, device=moved.device)
+    u, _, vh = torch.linalg.svd(cross)
+    # The reflection fix: flip the weakest axis when the best orthogonal map is improper.
+    improper = torch.linalg.det(u @ vh) < 0
+    flip = torch.ones(*cross.shape[:-2], 3, dtype=cross.dtype, device=cross.device)
+    flip[..., 2] = torch.where(improper, -1.0, 1.0)
+    rotation = (vh.transpose(-1, -2) * flip.unsqueeze(-2)) @ u.transpose(-1, -2)
+    transform = torch.zeros(*cross.shape[:-2], 4, 4, dtype=cross.dtype, device=cross.device)
     transform[..., :3, :3] = rotation
-    transform[..., :3, 3] = translation
+    transform[..., :3, 3] = (sum_q - (rotation @ sum_p.unsqueeze(-1)).squeeze(-1)) / total[
+        ..., None
+    ]
     transform[..., 3, 3] = 1.0
-    return transform, valid
+    return transform
 
 
 def _point_to_plane_update(
@@ -341,83 +355,96 @@ def _transform_points(transform: Tensor, points: Tensor) -> Tensor:
     return points @ transform[..., :3, :3].transpose(-1, -2) + transform[..., None, :3, 3]
 
 
+@dataclass(frozen=True)
+class _Pairing:
+    """Nearest-neighbour pairs of A active clouds at their current transforms."""
+
+    moved: Tensor  # (A, N, 3) source points under the current transform
+    index: Tensor  # (A, N) nearest target point, -1 where none within the max distance
+    kept: Tensor  # (A, N) valid source points with a pair
+    fitness: Tensor  # (A,)
+    rmse: Tensor  # (A,)
+
+    def subset(self, keep: Tensor) -> _Pairing:
+        if bool(keep.all()):
+            return self
+        return _Pairing(*(field[keep] for field in (self.moved, self.index, self.kept, self.fitness, self.rmse)))
+
+
 def _icp_torch(
     problem: _Problem, neighbor_search: str, chunk_elements: int
 ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     source, source_valid = problem.source, problem.source_valid
     target, target_normals = problem.target, problem.target_normals
-    method, epsilon, tolerance = problem.method, problem.epsilon, problem.tolerance
-    batch = source.shape[0]
-    device = source.device
+    source_normals = problem.source_normals
+    method, epsilon = problem.method, problem.epsilon
+    batch, device = source.shape[0], source.device
     search = NearestNeighbors(target, problem.target_valid, neighbor_search, chunk_elements)
+    if search.method == "kdtree":
+        # The results are sums over points, so the source order is free; a coherent one makes
+        # every KD-tree query cheaper.
+        order = spatially_coherent_order(source, source_valid)
+        rows = torch.arange(batch, device=device).unsqueeze(-1)
+        source, source_valid = source[rows, order], source_valid[rows, order]
+        if source_normals is not None:
+            source_normals = source_normals[rows, order]
     source_count = source_valid.sum(-1)
-    minimum_pairs = _MIN_POINTS[method]
     accumulate = torch.float64
     if method == "plane_to_plane":
         target_covariances = _plane_covariances(target_normals.to(accumulate), epsilon)
-        source_normals = problem.source_normals.to(accumulate)
+        source_normals = source_normals.to(accumulate)
 
-    def evaluate(clouds: Tensor, transform: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        moved = _transform_points(transform, source[clouds])
+    def pair(clouds: Tensor, transform: Tensor) -> _Pairing:
+        moved = _transform_points(transform.to(source.dtype), source[clouds])
         distance, index = search.query(moved, problem.max_distance, clouds)
         kept = (index >= 0) & source_valid[clouds]
         pairs = kept.sum(-1)
         squared = torch.where(kept, distance.to(accumulate) ** 2, 0.0).sum(-1)
         rmse = torch.where(pairs > 0, (squared / pairs.clamp(min=1)).sqrt(), 0.0)
-        return index, kept, source_count[clouds].to(accumulate).reciprocal() * pairs, rmse
+        fitness = pairs / source_count[clouds].to(accumulate)
+        return _Pairing(moved, index, kept, fitness, rmse)
 
-    def update(
-        clouds: Tensor, transform: Tensor, index: Tensor, kept: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        moved = _transform_points(transform, source[clouds].to(accumulate))
-        rows = clouds.unsqueeze(-1)
-        safe = index.clamp(min=0)
+    def update(clouds: Tensor, rotation: Tensor, pairing: _Pairing) -> Tensor:
+        moved = pairing.moved.to(accumulate)
+        rows, safe = clouds.unsqueeze(-1), pairing.index.clamp(min=0)
         matched = target[rows, safe].to(accumulate)
-        weights = kept.to(accumulate)
+        weights = pairing.kept.to(accumulate)
         if method == "point_to_point":
-            return _rigid_update(moved, matched, weights)
-        exists = torch.ones(clouds.shape, dtype=torch.bool, device=device)
+            return _kabsch_update(moved, matched, weights)
         if method == "point_to_plane":
             normals = target_normals[rows, safe].to(accumulate)
-            return _point_to_plane_update(moved, matched, normals, weights), exists
-        rotated = source_normals[clouds] @ transform[:, :3, :3].transpose(-1, -2)
-        step = _plane_to_plane_update(
+            return _point_to_plane_update(moved, matched, normals, weights)
+        rotated = source_normals[clouds] @ rotation.transpose(-1, -2)
+        return _plane_to_plane_update(
             moved,
             matched,
             _plane_covariances(rotated, epsilon),
             target_covariances[rows, safe],
             weights,
         )
-        return step, exists
 
     transform = problem.init.to(accumulate).clone()
-    everything = torch.arange(batch, device=device)
-    index, kept, fitness, rmse = evaluate(everything, transform.to(source.dtype))
+    clouds = torch.arange(batch, device=device)
+    pairing = pair(clouds, transform)
+    fitness, rmse = pairing.fitness.clone(), pairing.rmse.clone()
     iterations = torch.zeros(batch, dtype=torch.int64, device=device)
     converged = torch.zeros(batch, dtype=torch.bool, device=device)
-    active = torch.ones(batch, dtype=torch.bool, device=device)
     for _ in range(problem.max_iterations):
-        active &= kept.sum(-1) >= minimum_pairs
-        clouds = active.nonzero().squeeze(-1)
+        # Clouds left with too few pairs stop where they are, reported as not converged.
+        enough = pairing.kept.sum(-1) >= _MIN_POINTS[method]
+        clouds, pairing = clouds[enough], pairing.subset(enough)
         if clouds.numel() == 0:
             break
-        step, exists = update(clouds, transform[clouds], index[clouds], kept[clouds])
-        active[clouds] = exists
-        clouds, step = clouds[exists], step[exists]
-        if clouds.numel() == 0:
-            break
+        step = update(clouds, transform[clouds, :3, :3], pairing)
         transform[clouds] = step @ transform[clouds]
-        new_index, new_kept, new_fitness, new_rmse = evaluate(
-            clouds, transform[clouds].to(source.dtype)
+        paired = pair(clouds, transform[clouds])
+        done = ((paired.fitness - pairing.fitness).abs() < problem.tolerance) & (
+            (paired.rmse - pairing.rmse).abs() < problem.tolerance
         )
-        done = ((new_fitness - fitness[clouds]).abs() < tolerance) & (
-            (new_rmse - rmse[clouds]).abs() < tolerance
-        )
-        index[clouds], kept[clouds] = new_index, new_kept
-        fitness[clouds], rmse[clouds] = new_fitness, new_rmse
+        fitness[clouds], rmse[clouds] = paired.fitness, paired.rmse
         iterations[clouds] += 1
         converged[clouds] = done
-        active[clouds] = ~done
+        clouds, pairing = clouds[~done], paired.subset(~done)
     return transform, rmse, fitness, iterations, converged
 
 

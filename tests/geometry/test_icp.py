@@ -16,6 +16,15 @@ from posenet.geometry.icp import ICP_METHODS, IcpResult, estimate_normals, icp
 open3d = pytest.importorskip("open3d")
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Two test workers share two cores: more torch threads only wait on each other."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @functools.cache
 def _mesh() -> trimesh.Trimesh:
     """A bracket-like object without symmetries: a plate, a post and an off-centre block."""
@@ -99,16 +108,17 @@ def test_converges_from_10_degrees_2_centimetres(method, backend):
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("method", ICP_METHODS)
 def test_exact_correspondences_recover_the_transform(method, dtype):
-    target = _samples(800, seed=7)
+    target = _samples(400, seed=7)
     truth = _perturbation(seed=3, degrees=5.0, metres=0.01)
     source = _apply(np.linalg.inv(truth), target)
     result = icp(
         torch.from_numpy(source).to(dtype),
         torch.from_numpy(target).to(dtype),
         method=method,
-        max_iterations=60,
-        tolerance=0.0 if dtype == torch.float64 else 1e-7,
+        max_iterations=100,
+        tolerance=1e-13 if dtype == torch.float64 else 1e-8,
     )
+    assert bool(result.converged)
     assert result.transform.dtype == result.rmse.dtype == dtype
     atol = 1e-9 if dtype == torch.float64 else 1e-5
     np.testing.assert_allclose(result.transform.double().numpy(), truth, atol=atol)
@@ -119,7 +129,8 @@ def test_exact_correspondences_recover_the_transform(method, dtype):
 def test_translation_convention_maps_source_onto_target():
     target = torch.from_numpy(_samples(600, seed=4))
     offset = torch.tensor([0.004, -0.002, 0.001], dtype=torch.float64)
-    result = icp(target - offset, target, tolerance=0.0, max_iterations=50)
+    result = icp(target - offset, target, tolerance=1e-13, max_iterations=100)
+    assert bool(result.converged)
     expected = torch.eye(4, dtype=torch.float64)
     expected[:3, 3] = offset
     torch.testing.assert_close(result.transform, expected, atol=1e-9, rtol=0)

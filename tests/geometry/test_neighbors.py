@@ -13,6 +13,15 @@ from posenet.geometry.neighbors import NEIGHBOR_SEARCH_METHODS, NearestNeighbors
 ENGINES = ("kdtree", "brute_force")
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Two test workers share two cores: more torch threads only wait on each other."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def _pairwise(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.linalg.norm(queries[:, None, :] - points[None, :, :], axis=-1)
 
