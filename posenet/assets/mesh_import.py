@@ -23,7 +23,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -33,6 +32,7 @@ import trimesh
 from posenet.assets.categories import category_id
 from posenet.assets.model import ObjectModel
 from posenet.geometry.symmetry import Symmetry
+from posenet.reports.run_files import write_atomic
 
 __all__ = [
     "BOP_INFO_FILE",
@@ -80,10 +80,14 @@ def metres_per_unit(unit: float | str) -> float:
     """Metres per file unit: a positive number, or one of the names in :data:`UNITS`."""
     if isinstance(unit, str):
         if unit not in UNITS:
-            raise ValueError(f"unit: unknown name {unit!r}; expected a number or one of {list(UNITS)}")
+            raise ValueError(
+                f"unit: unknown name {unit!r}; expected a number or one of {list(UNITS)}"
+            )
         return UNITS[unit]
     if isinstance(unit, bool) or not isinstance(unit, (int, float)):
-        raise ValueError(f"unit: expected metres per file unit or one of {list(UNITS)}, got {unit!r}")
+        raise ValueError(
+            f"unit: expected metres per file unit or one of {list(UNITS)}, got {unit!r}"
+        )
     if not (math.isfinite(unit) and unit > 0):
         raise ValueError(f"unit: expected a positive number of metres per file unit, got {unit}")
     return float(unit)
@@ -126,7 +130,9 @@ def read_triangle_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
         raise MeshFileError(path, "is not a file")
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
-        raise MeshFileError(path, f"unsupported format {suffix!r}; expected one of {list(MESH_SUFFIXES)}")
+        raise MeshFileError(
+            path, f"unsupported format {suffix!r}; expected one of {list(MESH_SUFFIXES)}"
+        )
     try:
         loaded = trimesh.load(str(path), file_type=suffix[1:])
     except Exception as error:  # noqa: BLE001 - trimesh's parsers raise many types on bad bytes
@@ -227,7 +233,9 @@ def load_mesh_folder(
         key=lambda p: p.name,
     )
     if not files:
-        raise MeshFileError(folder, f"contains no mesh files (expected suffixes {list(MESH_SUFFIXES)})")
+        raise MeshFileError(
+            folder, f"contains no mesh files (expected suffixes {list(MESH_SUFFIXES)})"
+        )
     stems = [p.stem for p in files]
     repeated = sorted({s for s in stems if stems.count(s) > 1})
     if repeated:
@@ -242,7 +250,7 @@ def load_mesh_folder(
         ids = list(range(1, len(files) + 1))
     return [
         load_mesh(path, unit=unit, name=path.stem, obj_id=oid, symmetry=symmetries.get(path.stem))
-        for path, oid in zip(files, ids)
+        for path, oid in zip(files, ids, strict=True)
     ]
 
 
@@ -252,13 +260,17 @@ def _read_bop_info(path: Path) -> dict[int, dict]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise MeshFileError(path, f"is not a readable JSON file: {error}") from error
     if not isinstance(raw, dict):
-        raise MeshFileError(path, f"expected an object mapping obj_id to model info, got {type(raw).__name__}")
+        raise MeshFileError(
+            path, f"expected an object mapping obj_id to model info, got {type(raw).__name__}"
+        )
     entries = {}
     for key, entry in raw.items():
         if not re.fullmatch(r"\d+", str(key)) or int(key) < 1:
             raise MeshFileError(path, f"key {key!r} is not a positive integer obj_id")
         if not isinstance(entry, dict):
-            raise MeshFileError(path, f"obj_id {key}: expected an object, got {type(entry).__name__}")
+            raise MeshFileError(
+                path, f"obj_id {key}: expected an object, got {type(entry).__name__}"
+            )
         entries[int(key)] = entry
     return entries
 
@@ -269,21 +281,27 @@ def _length(entry: Mapping, key: str, oid: int, info_path: Path) -> float | None
         return None
     value = entry[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MeshFileError(info_path, f"obj_id {oid}: {key} expected a finite number, got {value!r}")
+        raise MeshFileError(
+            info_path, f"obj_id {oid}: {key} expected a finite number, got {value!r}"
+        )
     return float(value) * _MM
 
 
 def _bop_model(folder: Path, oid: int, entry: Mapping, info_path: Path) -> ObjectModel:
     path = folder / f"obj_{oid:06d}.ply"
     if not path.exists():
-        raise MissingMeshFileError(path, f"no such file (obj_id {oid} is listed in {info_path.name})")
+        raise MissingMeshFileError(
+            path, f"no such file (obj_id {oid} is listed in {info_path.name})"
+        )
     try:
         symmetry = Symmetry.from_bop(entry)
     except ValueError as error:
         raise MeshFileError(info_path, f"obj_id {oid}: {error}") from error
     diameter = _length(entry, "diameter", oid, info_path)
     if diameter is not None and diameter <= 0:
-        raise MeshFileError(info_path, f"obj_id {oid}: diameter expected > 0, got {entry['diameter']}")
+        raise MeshFileError(
+            info_path, f"obj_id {oid}: diameter expected > 0, got {entry['diameter']}"
+        )
     mesh = read_triangle_mesh(path)
     mesh.apply_scale(_MM)
     model = ObjectModel(
@@ -329,20 +347,10 @@ def load_bop_models(models_dir: str | os.PathLike) -> list[ObjectModel]:
     meshes = {_bop_id(p.stem) for p in folder.glob("obj_*.ply")} - {None}
     ids = sorted(set(entries) | meshes)
     if not ids:
-        raise MeshFileError(folder, f"contains no BOP models: no {BOP_INFO_FILE} entries and no obj_XXXXXX.ply")
+        raise MeshFileError(
+            folder, f"contains no BOP models: no {BOP_INFO_FILE} entries and no obj_XXXXXX.ply"
+        )
     return [_bop_model(folder, oid, entries.get(oid, {}), info_path) for oid in ids]
-
-
-def _write_atomically(path: Path, payload: bytes) -> None:
-    handle, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(payload)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def bop_info_entry(model: ObjectModel) -> dict:
@@ -383,6 +391,6 @@ def write_bop_models(models: Iterable[ObjectModel], models_dir: str | os.PathLik
         mesh = model.mesh.copy()
         mesh.apply_scale(1.0 / _MM)
         payload = trimesh.exchange.ply.export_ply(mesh, encoding="binary", vertex_normal=True)
-        _write_atomically(folder / f"obj_{model.obj_id:06d}.ply", payload)
+        write_atomic(folder / f"obj_{model.obj_id:06d}.ply", payload)
         info[str(model.obj_id)] = bop_info_entry(model)
-    _write_atomically(folder / BOP_INFO_FILE, json.dumps(info, indent=2).encode("utf-8"))
+    write_atomic(folder / BOP_INFO_FILE, json.dumps(info, indent=2))

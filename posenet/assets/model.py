@@ -71,7 +71,8 @@ class ObjectModel:
         if self.known_diameter is not None:
             if not (np.isfinite(self.known_diameter) and self.known_diameter > 0):
                 raise ValueError(
-                    f"known_diameter of {self.name!r}: expected a positive length, got {self.known_diameter}"
+                    f"known_diameter of {self.name!r}: expected a positive length, "
+                    f"got {self.known_diameter}"
                 )
             self._diameter = float(self.known_diameter)
 

@@ -157,7 +157,9 @@ def make_instance(category: str, index: int) -> ObjectModel:
     )
 
 
-def category_models(category: str, split: str = "train", count: int | None = None) -> list[ObjectModel]:
+def category_models(
+    category: str, split: str = "train", count: int | None = None
+) -> list[ObjectModel]:
     """The standard instances of ``category`` in ``split``, ordered by index.
 
     Args:

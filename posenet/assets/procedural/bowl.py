@@ -67,14 +67,24 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     u = np.linspace(0.0, 1.0, _WALL_SAMPLES + 1)[1:] ** (1.0 / exponent)
     outer_wall = np.stack([foot + (radius - foot) * u**exponent, height * u], axis=1)
     inner_y = inner_bottom + (height - inner_bottom) * u
-    inner_wall = np.stack([inner_foot + (radius - wall - inner_foot) * u**exponent, inner_y], axis=1)
+    inner_wall = np.stack(
+        [inner_foot + (radius - wall - inner_foot) * u**exponent, inner_y], axis=1
+    )
 
     if ring:
         ring_inner = foot - min(1.5 * wall, 0.5 * foot)
-        bottom = [(0.0, ring, 0.0), (ring_inner, ring, 0.0), (ring_inner, 0.0, 0.0), (foot, 0.0, 0.0)]
+        bottom = [
+            (0.0, ring, 0.0),
+            (ring_inner, ring, 0.0),
+            (ring_inner, 0.0, 0.0),
+            (foot, 0.0, 0.0),
+        ]
     else:
         bottom = [(0.0, 0.0, 0.0), (foot, 0.0, 0.0)]
-    rim = [(radius, height + 0.5 * wall, 0.5 * wall), (radius - wall, height + 0.5 * wall, 0.5 * wall)]
+    rim = [
+        (radius, height + 0.5 * wall, 0.5 * wall),
+        (radius - wall, height + 0.5 * wall, 0.5 * wall),
+    ]
     corners = np.concatenate(
         [
             np.array(bottom),

@@ -89,7 +89,9 @@ _EDGE_STEPS = 3
 _EMBED = 0.003
 
 
-def _body(half_x: float, half_y: float, half_z: float, radius: float, edge: float, roundness: float) -> trimesh.Trimesh:
+def _body(
+    half_x: float, half_y: float, half_z: float, radius: float, edge: float, roundness: float
+) -> trimesh.Trimesh:
     """The body loft: the top and bottom faces are inset by ``edge`` and joined to the sides by
     the edge cut."""
     phase = 0.5 * np.pi * np.arange(_EDGE_STEPS + 1) / _EDGE_STEPS
@@ -98,8 +100,6 @@ def _body(half_x: float, half_y: float, half_z: float, radius: float, edge: floa
     chamfer = np.stack([edge * share, edge * (1.0 - share)], axis=1)
     arc = np.stack([edge * (1.0 - np.cos(phase)), edge * (1.0 - np.sin(phase))], axis=1)
     cut = (1.0 - roundness) * chamfer + roundness * arc
-    # Inset outlines keep the corner radius, which must stay below their half sizes.
-    radius = min(radius, 0.6 * (min(half_x, half_z) - edge))
     layers = [(-half_y + rise, half_x - inset, half_z - inset, radius) for rise, inset in cut]
     layers += [(half_y - rise, half_x - inset, half_z - inset, radius) for rise, inset in cut[::-1]]
     return loft(layers)
@@ -112,16 +112,10 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     height = params["body_height_ratio"] * width
     depth = params["body_depth"]
     half_x, half_y, half_z = 0.5 * width, 0.5 * height, 0.5 * depth
-    parts = [
-        _body(
-            half_x,
-            half_y,
-            half_z,
-            params["corner_radius"],
-            params["edge_size"],
-            params["edge_roundness"],
-        )
-    ]
+    edge = params["edge_size"]
+    # Inset outlines keep the corner radius, which must stay below their half sizes.
+    corner = min(params["corner_radius"], 0.6 * (min(half_x, half_z) - edge))
+    parts = [_body(half_x, half_y, half_z, corner, edge, params["edge_roundness"])]
 
     grip_width = params["grip_width_ratio"] * width if params["has_grip"] else 0.0
     lens_radius = params["lens_radius_ratio"] * height
@@ -131,7 +125,7 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     x_high = half_x - outer_radius - margin
     lens_x = x_low + params["lens_offset_x"] * (x_high - x_low)
     # Large lenses on small bodies may cover the edge cuts; they are then centred vertically.
-    free_y = max(half_y - outer_radius - 0.5 * params["edge_size"], 0.0)
+    free_y = max(half_y - outer_radius - 0.5 * edge, 0.0)
     lens_y = free_y * (2.0 * params["lens_offset_y"] - 1.0)
 
     length = params["lens_length"]
@@ -162,17 +156,29 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     if params["has_grip"]:
         grip_depth = min(params["grip_depth"], 0.7 * length)
         grip_half_y = 0.5 * params["grip_height_ratio"] * height
-        grip_half_z = 0.5 * (grip_depth + _EMBED)
+        # The grip reaches back past the body's rounded corner so no notch shows behind it.
+        grip_back = corner + _EMBED
+        grip_half_z = 0.5 * (grip_depth + grip_back)
         grip_radius = 0.45 * min(0.5 * grip_width, grip_half_z)
         grip = loft(
             [
-                (-grip_half_y, 0.5 * grip_width - 0.5 * grip_radius, grip_half_z - 0.5 * grip_radius, 0.5 * grip_radius),
+                (
+                    -grip_half_y,
+                    0.5 * grip_width - 0.5 * grip_radius,
+                    grip_half_z - 0.5 * grip_radius,
+                    0.5 * grip_radius,
+                ),
                 (-grip_half_y + 0.5 * grip_radius, 0.5 * grip_width, grip_half_z, grip_radius),
                 (grip_half_y - 0.5 * grip_radius, 0.5 * grip_width, grip_half_z, grip_radius),
-                (grip_half_y, 0.5 * grip_width - 0.5 * grip_radius, grip_half_z - 0.5 * grip_radius, 0.5 * grip_radius),
+                (
+                    grip_half_y,
+                    0.5 * grip_width - 0.5 * grip_radius,
+                    grip_half_z - 0.5 * grip_radius,
+                    0.5 * grip_radius,
+                ),
             ]
         )
-        centre = (-half_x + 0.5 * grip_width, 0.0, half_z - _EMBED + grip_half_z)
+        centre = (-half_x + 0.5 * grip_width, 0.0, half_z - grip_back + grip_half_z)
         parts.append(transformed(grip, translation=centre))
 
     if params["has_bump"]:
@@ -182,7 +188,7 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
         bump_radius = 0.3 * min(taper * bump_half_x, bump_half_z)
         bump = loft(
             [
-                (-params["edge_size"] - _EMBED, bump_half_x, bump_half_z, bump_radius),
+                (-edge - _EMBED, bump_half_x, bump_half_z, bump_radius),
                 (params["bump_height"], taper * bump_half_x, bump_half_z, bump_radius),
             ]
         )

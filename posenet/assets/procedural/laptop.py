@@ -46,7 +46,9 @@ PARAMETERS = ParameterSpace(
 )
 
 
-def _plate(half_x: float, half_z: float, thickness: float, radius: float, bevel: float) -> trimesh.Trimesh:
+def _plate(
+    half_x: float, half_z: float, thickness: float, radius: float, bevel: float
+) -> trimesh.Trimesh:
     """A plate from y = 0 to ``thickness`` whose bottom edge is chamfered by ``bevel``."""
     return loft(
         [
@@ -67,8 +69,12 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     lid_thickness = params["lid_thickness"]
     lid_depth = params["lid_depth_ratio"] * depth
     radius = params["corner_radius"]
-    base = _plate(half_x, 0.5 * depth, base_thickness, radius, params["bevel_ratio"] * base_thickness)
-    lid = _plate(half_x, 0.5 * lid_depth, lid_thickness, radius, params["bevel_ratio"] * lid_thickness)
+    base = _plate(
+        half_x, 0.5 * depth, base_thickness, radius, params["bevel_ratio"] * base_thickness
+    )
+    lid = _plate(
+        half_x, 0.5 * lid_depth, lid_thickness, radius, params["bevel_ratio"] * lid_thickness
+    )
     # Closed position: the lid lies on the base, flush with its back edge (z = -depth / 2).
     lid = transformed(lid, translation=(0.0, base_thickness, -0.5 * depth + 0.5 * lid_depth))
     hinge = (0.0, base_thickness + 0.5 * lid_thickness, -0.5 * depth + 0.5 * lid_thickness)

@@ -31,7 +31,9 @@ class ParameterSpace:
     def __post_init__(self) -> None:
         for name, (low, high) in self.ranges.items():
             if not (math.isfinite(low) and math.isfinite(high) and low <= high):
-                raise ValueError(f"ranges[{name!r}]: expected finite low <= high, got ({low}, {high})")
+                raise ValueError(
+                    f"ranges[{name!r}]: expected finite low <= high, got ({low}, {high})"
+                )
         for name, probability in self.features.items():
             if not 0.0 <= probability <= 1.0:
                 raise ValueError(f"features[{name!r}]: expected a probability, got {probability}")
@@ -73,10 +75,15 @@ class ParameterSpace:
             raise ValueError(f"params of {family}: missing {missing}; expected {list(self.names)}")
         for name, (low, high) in self.ranges.items():
             value = params[name]
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+            if not (
+                isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high
+            ):
                 raise ValueError(
-                    f"params of {family}: {name} expected a number in [{low}, {high}], got {value!r}"
+                    f"params of {family}: {name} expected a number in [{low}, {high}], "
+                    f"got {value!r}"
                 )
         for name in self.features:
             if params[name] not in (0.0, 1.0):
-                raise ValueError(f"params of {family}: {name} expected 0 or 1, got {params[name]!r}")
+                raise ValueError(
+                    f"params of {family}: {name} expected 0 or 1, got {params[name]!r}"
+                )

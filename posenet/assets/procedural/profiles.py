@@ -110,7 +110,9 @@ def check_revolution_profile(profile: np.ndarray, name: str = "profile") -> None
         )
     if np.any(p[1:-1, 0] <= tol):
         bad = int(np.nonzero(p[1:-1, 0] <= tol)[0][0]) + 1
-        raise ValueError(f"{name}: interior point {bad} is on or across the axis: {p[bad].tolist()}")
+        raise ValueError(
+            f"{name}: interior point {bad} is on or across the axis: {p[bad].tolist()}"
+        )
     steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
     if np.any(steps <= tol):
         bad = int(np.argmin(steps))
@@ -124,13 +126,17 @@ def check_revolution_profile(profile: np.ndarray, name: str = "profile") -> None
         )
 
 
-def _segments_touch(p: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray, tol: float) -> np.ndarray:
+def _segments_touch(
+    p: np.ndarray, q: np.ndarray, r: np.ndarray, s: np.ndarray, tol: float
+) -> np.ndarray:
     """Whether segment ``p[k] q[k]`` touches segment ``r[k] s[k]``, shape (K,) from (K, 2) each."""
 
     def side(o: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
         # Signed distance of x from the line o-a, in length units.
         d = a - o
-        return (d[:, 0] * (x[:, 1] - o[:, 1]) - d[:, 1] * (x[:, 0] - o[:, 0])) / np.linalg.norm(d, axis=1)
+        return (d[:, 0] * (x[:, 1] - o[:, 1]) - d[:, 1] * (x[:, 0] - o[:, 0])) / np.linalg.norm(
+            d, axis=1
+        )
 
     def within(o: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
         return np.all((x >= np.minimum(o, a) - tol) & (x <= np.maximum(o, a) + tol), axis=1)

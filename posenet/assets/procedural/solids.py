@@ -118,7 +118,8 @@ def sweep_tube(
         raise ValueError(f"binormal: expected a unit vector of shape (3,), got {b.tolist()}")
     if not (half_thickness > 0 and half_width > 0):
         raise ValueError(
-            f"half_thickness, half_width: expected positive sizes, got {half_thickness}, {half_width}"
+            "half_thickness, half_width: expected positive sizes, "
+            f"got {half_thickness}, {half_width}"
         )
     if segments < 3:
         raise ValueError(f"segments: expected >= 3, got {segments}")
@@ -144,8 +145,9 @@ def sweep_tube(
 def rounded_rectangle(
     half_x: float, half_z: float, corner_radius: float, corner_samples: int = 5
 ) -> np.ndarray:
-    """Outline of a rectangle with circular corners in the x-z plane, counter-clockwise seen
-    from +y, shape (4 * corner_samples, 2) as ``(x, z)``.
+    """Outline of a rectangle with circular corners in the x-z plane, shape
+    (4 * corner_samples, 2) as ``(x, z)``, turning from +x toward +z (positive signed area in
+    ``(x, z)``; clockwise when seen from +y).
 
     Args:
         half_x, half_z: half sizes, metres.

@@ -12,7 +12,6 @@ from posenet.assets.categories import CATEGORIES
 from posenet.assets.model import ObjectModel
 from posenet.assets.procedural import NUM_INSTANCES, make_instance
 
-
 # Ray casts build a search tree per mesh; tests that cast rays use the first instances only.
 RAY_TESTED = 15
 
@@ -27,6 +26,12 @@ def components(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     """The connected parts of an assembled mesh, largest volume first."""
     parts = mesh.split(only_watertight=False)
     return sorted(parts, key=lambda part: -part.volume)
+
+
+@functools.cache
+def instance_parts(category: str) -> tuple[tuple[trimesh.Trimesh, ...], ...]:
+    """:func:`components` of every instance of a category (cached; treat as read-only)."""
+    return tuple(tuple(components(model.mesh)) for model in instances(category))
 
 
 def axis_ray_hits(mesh: trimesh.Trimesh, from_above: bool) -> np.ndarray:

@@ -33,7 +33,9 @@ def test_cavity_is_air_and_wall_is_material():
         # Just below the rim, between outer and inner wall (rim centre line), is material.
         radius = model.params["radius"] - 0.5 * model.params["wall_thickness"]
         height = model.params["height_ratio"] * model.params["radius"]
-        rim = np.array([[radius * np.cos(a), lo + height - 1e-4, radius * np.sin(a)] for a in (0.3, 2.0, 4.0)])
+        rim = np.array(
+            [[radius * np.cos(a), lo + height - 1e-4, radius * np.sin(a)] for a in (0.3, 2.0, 4.0)]
+        )
         assert mesh.contains(rim).all(), model.name
 
 

@@ -4,25 +4,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conftest import components, instances
+from .conftest import instance_parts, instances
 
 
-def _lens(model):
-    parts = components(model.mesh)
-    return max(parts, key=lambda part: part.bounds[1, 2]), parts
+def _lens(parts):
+    return max(parts, key=lambda part: part.bounds[1, 2])
 
 
 def test_lens_reaches_farthest_toward_plus_z():
-    for model in instances("camera"):
-        lens, parts = _lens(model)
+    for model, parts in zip(instances("camera"), instance_parts("camera"), strict=True):
+        lens = _lens(parts)
         others = [part.bounds[1, 2] for part in parts if part is not lens]
         assert lens.bounds[1, 2] > max(others) + 0.005, model.name
         np.testing.assert_allclose(lens.bounds[1, 2], model.mesh.bounds[1, 2])
 
 
 def test_lens_is_revolved_about_an_axis_parallel_to_z():
-    for model in instances("camera"):
-        lens, _ = _lens(model)
+    for model, parts in zip(instances("camera"), instance_parts("camera"), strict=True):
+        lens = _lens(parts)
         vertices = np.asarray(lens.vertices)
         centre = 0.5 * (lens.bounds[0] + lens.bounds[1])
         radius = np.hypot(vertices[:, 0] - centre[0], vertices[:, 1] - centre[1])
@@ -37,8 +36,8 @@ def test_lens_is_revolved_about_an_axis_parallel_to_z():
 
 def test_grip_on_minus_x_and_bump_on_top():
     grips = bumps = 0
-    for model in instances("camera"):
-        lens, parts = _lens(model)
+    for model, parts in zip(instances("camera"), instance_parts("camera"), strict=True):
+        lens = _lens(parts)
         body = max((part for part in parts if part is not lens), key=lambda part: part.extents[0])
         extra = [part for part in parts if part is not body and part is not lens]
         assert len(extra) == model.params["has_grip"] + model.params["has_bump"], model.name

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conftest import components, instances
+from .conftest import instance_parts, instances
 
 
 def _plate_normal(part) -> np.ndarray:
@@ -14,8 +14,7 @@ def _plate_normal(part) -> np.ndarray:
     return vt[-1]
 
 
-def _base_and_lid(model):
-    parts = components(model.mesh)
+def _base_and_lid(parts):
     assert len(parts) == 2
     base = min(parts, key=lambda part: part.bounds[0, 1])
     lid = parts[1] if base is parts[0] else parts[0]
@@ -23,8 +22,8 @@ def _base_and_lid(model):
 
 
 def test_base_in_xz_plane_and_lid_hinged_along_x():
-    for model in instances("laptop"):
-        base, lid = _base_and_lid(model)
+    for model, parts in zip(instances("laptop"), instance_parts("laptop"), strict=True):
+        base, lid = _base_and_lid(parts)
         assert abs(_plate_normal(base)[1]) > 1 - 1e-12, model.name
         lid_normal = _plate_normal(lid)
         # The hinge is along x: the lid's plane contains the x axis.
@@ -38,8 +37,8 @@ def test_base_in_xz_plane_and_lid_hinged_along_x():
 
 
 def test_lid_rises_from_the_back_edge():
-    for model in instances("laptop"):
-        base, lid = _base_and_lid(model)
+    for model, parts in zip(instances("laptop"), instance_parts("laptop"), strict=True):
+        base, lid = _base_and_lid(parts)
         lid_vertices = np.asarray(lid.vertices)
         lowest = lid_vertices[lid_vertices[:, 1] < lid.bounds[0, 1] + 1e-3]
         # The lid's lowest edge is at the back (-z) of the base and the lid stands above it.

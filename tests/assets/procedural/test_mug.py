@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conftest import RAY_TESTED, axis_ray_hits, components, instances, winding_numbers
+from .conftest import RAY_TESTED, axis_ray_hits, instance_parts, instances, winding_numbers
 
 
 def _radius(points: np.ndarray) -> np.ndarray:
@@ -12,8 +12,7 @@ def _radius(points: np.ndarray) -> np.ndarray:
 
 
 def test_body_within_body_outer_radius_and_handle_beyond_it_toward_minus_x():
-    for model in instances("mug"):
-        body, handle = components(model.mesh)
+    for model, (body, handle) in zip(instances("mug"), instance_parts("mug"), strict=True):
         limit = model.params["body_outer_radius"]
         body_radius = _radius(np.asarray(body.vertices))
         assert body_radius.max() <= limit + 1e-12, model.name
@@ -25,20 +24,22 @@ def test_body_within_body_outer_radius_and_handle_beyond_it_toward_minus_x():
         assert np.all(beyond[:, 0] < 0), model.name
         # The handle lies in the x-y plane, centred on z = 0.
         handle_vertices = np.asarray(handle.vertices)
-        np.testing.assert_allclose(handle_vertices[:, 2].max(), -handle_vertices[:, 2].min(), atol=1e-12)
+        np.testing.assert_allclose(
+            handle_vertices[:, 2].max(), -handle_vertices[:, 2].min(), atol=1e-12
+        )
 
 
 def test_origin_on_body_axis():
-    for model in instances("mug"):
-        body, _ = components(model.mesh)
+    for model, (body, _) in zip(instances("mug"), instance_parts("mug"), strict=True):
         lo, hi = body.bounds
         np.testing.assert_allclose(0.5 * (lo + hi)[[0, 2]], 0.0, atol=1e-12)
         assert model.center[0] < 0
 
 
 def test_cavity_opens_toward_plus_y():
-    for model in instances("mug")[:RAY_TESTED]:
-        body, _ = components(model.mesh)
+    for model, (body, _) in zip(
+        instances("mug")[:RAY_TESTED], instance_parts("mug")[:RAY_TESTED], strict=True
+    ):
         lo, hi = body.bounds[:, 1]
         hits = axis_ray_hits(body, from_above=True)
         # From above the axis falls through the open top to the inner bottom.
@@ -51,8 +52,9 @@ def test_cavity_opens_toward_plus_y():
 def test_handle_ends_hidden_in_the_wall():
     # Every handle vertex is either inside the body's material or outside its convex hull: the
     # handle never pokes into the cavity or out of the wall's inner face.
-    for model in instances("mug")[:RAY_TESTED]:
-        body, handle = components(model.mesh)
+    for model, (body, handle) in zip(
+        instances("mug")[:RAY_TESTED], instance_parts("mug")[:RAY_TESTED], strict=True
+    ):
         vertices = np.asarray(handle.vertices)
         in_material = body.contains(vertices)
         in_hull = body.convex_hull.contains(vertices)
@@ -64,17 +66,20 @@ def test_handle_tube_does_not_fold():
     # Where a swept tube bends tighter than its thickness its surface crosses itself: points
     # just outside some faces are enclosed by the surface (winding number 1, not 0). The
     # tightest corners come with the lowest roundness; those instances are checked.
-    hardest = sorted(instances("mug"), key=lambda m: m.params["handle_roundness"])[:8]
-    for model in hardest:
-        _, handle = components(model.mesh)
+    pairs = sorted(
+        zip(instances("mug"), instance_parts("mug"), strict=True),
+        key=lambda p: p[0].params["handle_roundness"],
+    )
+    for model, (_, handle) in pairs[:8]:
         centres, normals = handle.triangles_center, handle.face_normals
-        np.testing.assert_allclose(winding_numbers(handle, centres + 1e-4 * normals), 0.0, atol=1e-6)
-        np.testing.assert_allclose(winding_numbers(handle, centres - 1e-4 * normals), 1.0, atol=1e-6)
+        outside = winding_numbers(handle, centres + 1e-4 * normals)
+        inside = winding_numbers(handle, centres - 1e-4 * normals)
+        np.testing.assert_allclose(outside, 0.0, atol=1e-6, err_msg=model.name)
+        np.testing.assert_allclose(inside, 1.0, atol=1e-6, err_msg=model.name)
 
 
 def test_handle_shapes_vary():
     reach = []
-    for model in instances("mug"):
-        _, handle = components(model.mesh)
+    for model, (_, handle) in zip(instances("mug"), instance_parts("mug"), strict=True):
         reach.append(-handle.bounds[0, 0] - model.params["body_outer_radius"])
     assert max(reach) > 1.8 * min(reach)

@@ -25,13 +25,17 @@ from posenet.assets.procedural import (
     split_of,
 )
 
-from .conftest import components, instances
+from .conftest import instance_parts, instances
 
 
 # ----------------------------------------------------------------------------- split and ids
 def test_split_counts_and_rule():
     assert NUM_INSTANCES >= 50
-    train, test, every = instance_indices("train"), instance_indices("test"), instance_indices("all")
+    train, test, every = (
+        instance_indices("train"),
+        instance_indices("test"),
+        instance_indices("all"),
+    )
     assert len(train) == 48 and len(test) == 12 and every == list(range(NUM_INSTANCES))
     assert set(train).isdisjoint(test) and sorted(train + test) == every
     assert test == list(range(TEST_EVERY - 1, NUM_INSTANCES, TEST_EVERY))
@@ -172,10 +176,10 @@ def test_docstring_tables_match_parameter_spaces(category):
 
 # ----------------------------------------------------------------------------- mesh quality
 def test_meshes_closed_outward_and_clean(category):
-    for model in instances(category):
+    for model, parts in zip(instances(category), instance_parts(category), strict=True):
         mesh = model.mesh
         assert mesh.is_watertight and mesh.is_winding_consistent, model.name
-        assert all(part.is_volume and part.volume > 0 for part in components(mesh)), model.name
+        assert all(part.is_volume and part.volume > 0 for part in parts), model.name
         assert mesh.area_faces.min() > 1e-10, model.name
         assert len(mesh.faces) <= 4000, (model.name, len(mesh.faces))
         assert len(np.unique(np.sort(mesh.faces, axis=1), axis=0)) == len(mesh.faces), model.name
@@ -185,7 +189,7 @@ def test_outward_normals_point_away_from_interior(category):
     # Independent of the signed volume: a point just off a face along its normal lies outside
     # the part, a point just behind it inside. Parts overlap, so each is tested on its own.
     rng = np.random.default_rng(0)
-    for part in components(instances(category)[0].mesh):
+    for part in instance_parts(category)[0]:
         faces = rng.choice(len(part.faces), size=min(100, len(part.faces)), replace=False)
         centres, normals = part.triangles_center[faces], part.face_normals[faces]
         assert np.mean(~part.contains(centres + 2e-4 * normals)) > 0.97
@@ -199,7 +203,9 @@ def test_nocs_in_unit_cube_and_round_trip(category):
         vertices = np.asarray(model.mesh.vertices)
         nocs = model.to_nocs(vertices)
         assert nocs.min() >= -1e-12 and nocs.max() <= 1 + 1e-12
-        np.testing.assert_allclose(nocs.min(axis=0), 0.5 - 0.5 * model.extents / model.diagonal, atol=1e-12)
+        np.testing.assert_allclose(
+            nocs.min(axis=0), 0.5 - 0.5 * model.extents / model.diagonal, atol=1e-12
+        )
         np.testing.assert_allclose(model.from_nocs(nocs), vertices, atol=1e-12)
         for dtype in (np.float32, np.float64):
             points = model.sample_points(100).astype(dtype)
