@@ -30,6 +30,7 @@ Convention:
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -126,7 +127,7 @@ def _batch_clouds(
         if mask is not None:
             raise ValueError(f"{name}_mask: not accepted with a sequence of clouds (pad instead)")
         size = max(c.shape[0] for c in clouds)
-        dtype = clouds[0].dtype
+        dtype = functools.reduce(torch.promote_types, (c.dtype for c in clouds))
         points = torch.zeros(len(clouds), size, 3, dtype=dtype, device=clouds[0].device)
         valid = torch.zeros(len(clouds), size, dtype=torch.bool, device=clouds[0].device)
         for i, cloud in enumerate(clouds):
@@ -244,6 +245,7 @@ def estimate_normals(
     points, valid = _batch_clouds("points", points, mask, None)
     _check_floating("points", points)
     _check_finite("points", points, valid)
+    points = torch.where(valid.unsqueeze(-1), points, 0.0)
     if int(k) < 3:
         raise ValueError(f"k: expected at least 3 neighbours, got {k}")
     _check_counts("points", valid, 3, "normal estimation")
@@ -259,8 +261,7 @@ def estimate_normals(
     scatter = torch.einsum("...ki,...kj->...ij", offsets, offsets) / count.unsqueeze(-1)
     covariance = scatter.double() - mean.double().unsqueeze(-1) * mean.double().unsqueeze(-2)
     _, eigenvectors = torch.linalg.eigh(covariance)
-    normals = eigenvectors[..., 0].to(points.dtype)
-    return normals * valid.unsqueeze(-1)
+    return torch.where(valid.unsqueeze(-1), eigenvectors[..., 0].to(points.dtype), 0.0)
 
 
 def _plane_covariances(normals: Tensor, epsilon: float) -> Tensor:
@@ -368,7 +369,8 @@ class _Pairing:
     def subset(self, keep: Tensor) -> _Pairing:
         if bool(keep.all()):
             return self
-        return _Pairing(*(field[keep] for field in (self.moved, self.index, self.kept, self.fitness, self.rmse)))
+        fields = (self.moved, self.index, self.kept, self.fitness, self.rmse)
+        return _Pairing(*(field[keep] for field in fields))
 
 
 def _icp_torch(
@@ -459,6 +461,10 @@ def _open3d_registration():
     return registration
 
 
+def _float64_numpy(value: Tensor) -> np.ndarray:
+    return value.detach().cpu().double().numpy()
+
+
 def _open3d_cloud(points: np.ndarray, normals: np.ndarray | None):
     import open3d
 
@@ -483,7 +489,6 @@ def _icp_open3d(problem: _Problem) -> tuple[Tensor, Tensor, Tensor, Tensor, Tens
     one_step = registration.ICPConvergenceCriteria(
         relative_fitness=tolerance, relative_rmse=tolerance, max_iteration=1
     )
-    as_numpy = lambda value: value.detach().cpu().double().numpy()  # noqa: E731
     batch = problem.source.shape[0]
     transforms = np.zeros((batch, 4, 4))
     metrics = np.zeros((batch, 2))
@@ -498,12 +503,12 @@ def _icp_open3d(problem: _Problem) -> tuple[Tensor, Tensor, Tensor, Tensor, Tens
             keep = valid[b].cpu().numpy()
             clouds.append(
                 _open3d_cloud(
-                    as_numpy(points[b])[keep],
-                    None if normals is None else as_numpy(normals[b])[keep],
+                    _float64_numpy(points[b])[keep],
+                    None if normals is None else _float64_numpy(normals[b])[keep],
                 )
             )
         source_cloud, target_cloud = clouds
-        transform = as_numpy(problem.init[b])
+        transform = _float64_numpy(problem.init[b])
         result = registration.evaluate_registration(
             source_cloud, target_cloud, max_distance, transform
         )
@@ -526,14 +531,8 @@ def _icp_open3d(problem: _Problem) -> tuple[Tensor, Tensor, Tensor, Tensor, Tens
                 break
         transforms[b] = transform
         metrics[b] = result.inlier_rmse, result.fitness
-    as_tensor = lambda value: torch.from_numpy(value).to(problem.source.device)  # noqa: E731
-    return (
-        as_tensor(transforms),
-        as_tensor(metrics[:, 0]),
-        as_tensor(metrics[:, 1]),
-        as_tensor(iterations),
-        as_tensor(converged),
-    )
+    outputs = (transforms, metrics[:, 0], metrics[:, 1], iterations, converged)
+    return tuple(torch.from_numpy(value).to(problem.source.device) for value in outputs)
 
 
 def icp(
@@ -636,13 +635,18 @@ def icp(
     minimum = _MIN_POINTS[method]
     _check_counts("source", source_valid, minimum, method)
     _check_counts("target", target_valid, minimum, method)
-    given_normals = [
-        _check_normals(name, value, points, valid, dtype)
-        for name, value, points, valid in (
-            ("source_normals", source_normals, source, source_valid),
-            ("target_normals", target_normals, target, target_valid),
-        )
-    ]
+    # Padding may hold anything; zeros keep it out of every product.
+    source = torch.where(source_valid.unsqueeze(-1), source.to(dtype), 0.0)
+    target = torch.where(target_valid.unsqueeze(-1), target.to(dtype), 0.0)
+    normals = []
+    for name, given, needed, points, valid in (
+        ("source_normals", source_normals, method == "plane_to_plane", source, source_valid),
+        ("target_normals", target_normals, method != "point_to_point", target, target_valid),
+    ):
+        given = _check_normals(name, given, points, valid, dtype)
+        if needed and given is None:
+            given = estimate_normals(points, num_neighbors, valid, neighbor_search)
+        normals.append(given if needed else None)
     if init is None:
         init = torch.eye(4, dtype=dtype, device=device)
     else:
@@ -652,35 +656,20 @@ def icp(
 
     lead = torch.broadcast_shapes(source.shape[:-2], target.shape[:-2], init.shape[:-2])
 
-    def flatten(value: Tensor, tail: int) -> Tensor:
+    def flatten(value: Tensor | None, tail: int) -> Tensor | None:
+        if value is None:
+            return None
         shape = value.shape[value.ndim - tail :]
         return value.expand(*lead, *shape).reshape(-1, *shape)
 
-    source_valid, target_valid = flatten(source_valid, 1), flatten(target_valid, 1)
-    # Padding may hold anything; zeros keep it out of every product.
-    source = torch.where(source_valid.unsqueeze(-1), flatten(source.to(dtype), 2), 0.0)
-    target = torch.where(target_valid.unsqueeze(-1), flatten(target.to(dtype), 2), 0.0)
-    normals = []
-    for needed, given, points, valid in zip(
-        (method == "plane_to_plane", method != "point_to_point"),
-        given_normals,
-        (source, target),
-        (source_valid, target_valid),
-    ):
-        if not needed:
-            normals.append(None)
-        elif given is None:
-            normals.append(estimate_normals(points, num_neighbors, valid, neighbor_search))
-        else:
-            normals.append(flatten(given, 2))
     problem = _Problem(
-        source=source,
-        source_valid=source_valid,
-        target=target,
-        target_valid=target_valid,
+        source=flatten(source, 2),
+        source_valid=flatten(source_valid, 1),
+        target=flatten(target, 2),
+        target_valid=flatten(target_valid, 1),
         init=flatten(init.to(dtype), 2),
-        source_normals=normals[0],
-        target_normals=normals[1],
+        source_normals=flatten(normals[0], 2),
+        target_normals=flatten(normals[1], 2),
         method=method,
         max_iterations=int(max_iterations),
         max_distance=float(max_correspondence_distance),

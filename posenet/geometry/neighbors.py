@@ -14,8 +14,9 @@ Convention:
     Clouds are batched as ``(B, M, 3)`` with a boolean ``mask`` ``(B, M)`` marking valid points,
     so that clouds of different sizes share one padded tensor. Where no neighbour exists (outside
     ``max_distance``, or fewer valid points than ``k``) the index is -1 and the distance inf.
-    Returned distances are Euclidean and recomputed from the chosen pair, so they do not carry the
-    cancellation error of the ``|a|^2 - 2 a.b + |b|^2`` form used to rank candidates.
+    Returned distances are Euclidean: the KD-tree's, computed in float64, or recomputed from the
+    chosen pair by the brute force, so that they do not carry the cancellation error of the
+    ``|a|^2 - 2 a.b + |b|^2`` form it ranks candidates with.
 """
 
 from __future__ import annotations
@@ -117,7 +118,9 @@ class NearestNeighbors:
         chunk_elements: int = DEFAULT_CHUNK_ELEMENTS,
     ) -> None:
         self.valid = _check_cloud("points", points, mask)
-        self.points = points
+        # Padding may hold anything (NaN included); zeros keep it out of every product.
+        self.points = torch.where(self.valid.unsqueeze(-1), points, 0.0)
+        points = self.points
         self.method = resolve_neighbor_search(method, points.device)
         self.chunk_elements = _check_chunk(chunk_elements)
         if self.method == "kdtree":
@@ -262,6 +265,7 @@ def knn(
     flat = points.reshape(-1, count, 3)
     flat_mask = None if mask is None else mask.reshape(-1, count)
     valid = _check_cloud("points", flat, flat_mask)
+    flat = torch.where(valid.unsqueeze(-1), flat, 0.0)
     engine = resolve_neighbor_search(method, points.device)
     if engine == "kdtree":
         index = _knn_kdtree(flat, valid, k)

@@ -326,6 +326,8 @@ def test_estimate_normals_batched_and_masked():
     torch.testing.assert_close(batched[0].abs(), first.abs(), atol=1e-12, rtol=0)
     torch.testing.assert_close(batched[1, :300].abs(), second.abs(), atol=1e-12, rtol=0)
     assert torch.all(batched[1, 300:] == 0)
+    points[1, 300:] = float("nan")
+    torch.testing.assert_close(estimate_normals(points, mask=mask), batched, atol=0, rtol=0)
 
 
 def test_kd_tree_pairs_are_nearest_neighbours():

@@ -8,18 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from posenet.geometry.neighbors import NEIGHBOR_SEARCH_METHODS, NearestNeighbors, knn
+from posenet.geometry.neighbors import (
+    NEIGHBOR_SEARCH_METHODS,
+    NearestNeighbors,
+    knn,
+    spatially_coherent_order,
+)
 
 ENGINES = ("kdtree", "brute_force")
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Two test workers share two cores: more torch threads only wait on each other."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 def _pairwise(queries: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -109,3 +105,35 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="chunk_elements"):
         knn(torch.rand(5, 3), 2, method="brute_force", chunk_elements=0)
     assert NEIGHBOR_SEARCH_METHODS == ("auto", "kdtree", "brute_force")
+
+
+def test_spatially_coherent_order_is_a_permutation_with_padding_last():
+    generator = torch.Generator().manual_seed(4)
+    points = torch.rand(2, 300, 3, generator=generator, dtype=torch.float64)
+    mask = torch.ones(2, 300, dtype=torch.bool)
+    mask[1, ::3] = False
+    order = spatially_coherent_order(points, mask)
+    assert order.shape == (2, 300) and order.dtype == torch.int64
+    for b in range(2):
+        assert torch.equal(order[b].sort().values, torch.arange(300))
+        valid_count = int(mask[b].sum())
+        assert bool(mask[b, order[b, :valid_count]].all())
+    # Neighbours in the order are closer than random pairs.
+    steps = (points[0, order[0, 1:]] - points[0, order[0, :-1]]).norm(dim=-1).mean()
+    assert steps < 0.5 * (points[0, 1:] - points[0, :-1]).norm(dim=-1).mean()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_nan_padding_is_ignored(engine):
+    points = torch.rand(1, 40, 3, dtype=torch.float64)
+    mask = torch.ones(1, 40, dtype=torch.bool)
+    mask[0, 30:] = False
+    padded = points.clone()
+    padded[0, 30:] = float("nan")
+    distance, index = knn(padded, 4, mask, method=engine)
+    expected_distance, expected_index = knn(points[:, :30], 4, method=engine)
+    assert torch.equal(index[:, :30], expected_index)
+    torch.testing.assert_close(distance[:, :30], expected_distance)
+    found_distance, found = NearestNeighbors(padded, mask, engine).query(points[:, :5] + 1e-6)
+    assert torch.equal(found, torch.arange(5)[None])
+    assert bool(torch.isfinite(found_distance).all())
