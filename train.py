@@ -12,7 +12,6 @@ configuration), the logs, ``checkpoints/last.ckpt`` and, for the rotation experi
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +19,6 @@ import hydra
 from hydra.errors import InstantiationException
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig
-
-log = logging.getLogger("posenet.train")
 
 
 def _instantiate(node: DictConfig, **kwargs: Any) -> Any:
@@ -60,9 +57,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "output_dir": the run directory, "global_step": steps done}``.
     """
     import lightning.pytorch as pl
+    import torch
     from lightning.pytorch.callbacks import LearningRateMonitor
 
     pl.seed_everything(cfg.seed, workers=True)
+    if cfg.get("torch_threads"):
+        torch.set_num_threads(int(cfg.torch_threads))
     output_dir = Path(cfg.paths.output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     _save_config(cfg, output_dir)
@@ -85,8 +85,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     metrics = {name: float(value) for name, value in trainer.callback_metrics.items()}
     checkpoint = trainer.checkpoint_callback.last_model_path if trainer.checkpoint_callback else ""
     if checkpoint:
-        log.info("checkpoint: %s", checkpoint)
-        # Printed as well so that scripts can read it from stdout whatever the log settings.
+        # Printed, not logged: scripts read it from stdout whatever the logging settings.
         rank_zero_only(print)(f"checkpoint: {checkpoint}")
     return {
         "metrics": metrics,

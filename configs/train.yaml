@@ -16,6 +16,9 @@ defaults:
 # Name of the task: it names the run directory and the ablation report refuses to mix names.
 name: nocs
 seed: 0
+# Intra-op threads of torch (null: torch's default, one per core). Small models train faster
+# on one thread, and a run sharing its cores with others loses less to thread contention.
+torch_threads: null
 # A checkpoint to resume from (a run's checkpoints/last.ckpt): the step count continues.
 ckpt_path: null
 # Fit, then evaluate the final weights on the test split.

@@ -1,8 +1,10 @@
-# One directory per run under outputs/, one per sweep under multirun/ with a subdirectory per job.
+# One directory per run under outputs/, one per sweep under multirun/ with a subdirectory per job,
+# relative to the directory train.py is started from (the repository root). The sweep directory
+# is resolved before any job runs, so it cannot depend on paths.* (which reads hydra:runtime).
 run:
-  dir: ${paths.root_dir}/outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
+  dir: outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
 sweep:
-  dir: ${paths.root_dir}/multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
+  dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
   subdir: ${hydra.job.num}
 job:
   chdir: false

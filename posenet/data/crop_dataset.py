@@ -1,0 +1,292 @@
+"""Object crops for training and evaluation: one item per labelled object of a scene dataset.
+
+Every object of every scene that passes the filters (visible fraction, box size) becomes an item:
+a square crop around its visible box (:mod:`posenet.data.crops`), resized to ``crop_size``, with
+its labels at the reduced label resolution ``crop_size // label_stride`` (the output resolution
+of the dense models) and everything needed to recover and score a pose in the full camera.
+
+Loading a 640x480 scene for each crop would spend most of a CPU's time decoding pixels that the
+crop throws away. The dataset therefore reads each scene once, when it is first used, and keeps
+for each object only a region around it, large enough to hold every jittered crop, at the
+resolution the crops need. Crops are then warped out of these regions: the region's pixel map
+composed with the crop's (both from :func:`posenet.geometry.camera.crop_transform`) keeps every
+crop exactly consistent with its intrinsics.
+
+Items are dicts of tensors::
+
+    rgb                 (3, S, S) float32 in [0, 1], colour-augmented in training
+    mask                (L, L) bool, the object's visible mask
+    coords              (3, L, L) float32, object-frame coordinates, metres (0 off the mask)
+    points              (3, L, L) float32, camera-frame points of the depth (0 where missing)
+    R, t                (3, 3), (3,) float32, the CAD pose, x = R p + t
+    K                   (3, 3) float32, the full camera's intrinsics
+    K_crop              (3, 3) float32, intrinsics of the label-resolution crop
+    box_center, box_size  (2,), () float32, the crop box in the full image, pixels
+    class_index         () int64, the category (id - 1) or the object's index
+    center, extents, diagonal  (3,), (3,), () float32, the model's bounding box, metres
+    model_points        (P, 3) float32, points sampled on the model, metres
+    symmetry_axis       (3,) float32, continuous symmetry axis for scoring (0 for none)
+    symmetry_rotations  (K, 3, 3) float32, identity + discrete symmetry rotations
+    symmetry_transforms (M, 4, 4) float32, symmetry transforms for the losses (identity first)
+    scene_index, instance_id  () int64
+
+Indexing with an int gives the unjittered, unaugmented crop (evaluation); with an ``(index,
+seed)`` pair (what :class:`posenet.data.datamodule.MixtureSampler` yields) the crop is jittered
+and augmented from that seed, so a sample is the same whatever worker produces it.
+
+Convention:
+    Category-level scoring treats a mug whose handle is not visible as symmetric about y
+    (``symmetry_axis``), as the NOCS evaluation does; its loss symmetry stays none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset, default_collate
+
+from posenet.assets.categories import category_id
+from posenet.data.augmentation import ColorAugmentation
+from posenet.data.crops import CropBox, jitter_crop_box, object_crop_box, warp_crop
+from posenet.geometry.camera import depth_to_point_map
+from posenet.geometry.symmetry import Symmetry
+
+__all__ = ["CLASS_KEYS", "ObjectCropDataset", "collate_crops"]
+
+CLASS_KEYS = ("category", "object")
+_Y_AXIS = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass
+class _Region:
+    """The pixels kept around one object, and what its items need besides them."""
+
+    box: CropBox  # the region in the full image
+    nominal: CropBox  # the unjittered crop box
+    bbox: tuple[float, float, float, float]
+    rgb: np.ndarray  # (Rr, Rr, 3) uint8
+    mask: np.ndarray | None  # (Rl, Rl) uint8
+    coords: np.ndarray | None  # (Rl, Rl, 3) float32
+    points: np.ndarray | None  # (Rl, Rl, 3) float32
+    target: dict[str, Tensor]  # the pose, box and symmetry tensors of the item
+
+
+def _seeded_rng(seed: int, *keys: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+class ObjectCropDataset(Dataset):
+    """Crops of the labelled objects of a scene dataset.
+
+    Args:
+        scenes: a scene dataset (:class:`posenet.data.SceneDataset` or any dataset of items with
+            its keys, and a ``models`` dict obj_id -> ObjectModel).
+        crop_size: side of the RGB crop, pixels.
+        label_stride: input pixels per label pixel (the dense models' output stride).
+        padding: crop side over the visible box's larger side.
+        scale_jitter: dynamic zoom-in scale jitter (training items only).
+        shift_jitter: dynamic zoom-in shift jitter, a fraction of the box (training items only).
+        augmentation: colour augmentation of training items; None for none.
+        classes: "category" (class = NOCS category id - 1) or "object" (class = position of the
+            object's obj_id in ``object_ids``).
+        object_ids: the obj_ids with their own class, for ``classes="object"``; None takes the
+            sorted obj_ids of ``scenes.models``.
+        min_visible_fraction: objects less visible than this are left out.
+        min_box_size: objects whose visible box is smaller (pixels, larger side) are left out.
+        model_points: points sampled on each model (for the point matching loss).
+        symmetry_steps: steps of a continuous symmetry in the loss transforms (6 as NOCS).
+        labels: keep mask, coordinates and camera points (dense models); False for RGB only.
+    """
+
+    def __init__(
+        self,
+        scenes: Any,
+        crop_size: int = 64,
+        label_stride: int = 2,
+        padding: float = 1.5,
+        scale_jitter: float = 0.25,
+        shift_jitter: float = 0.25,
+        augmentation: ColorAugmentation | None = None,
+        classes: str = "category",
+        object_ids: Sequence[int] | None = None,
+        min_visible_fraction: float = 0.1,
+        min_box_size: float = 8.0,
+        model_points: int = 512,
+        symmetry_steps: int = 6,
+        labels: bool = True,
+    ) -> None:
+        if classes not in CLASS_KEYS:
+            raise ValueError(f"classes: unknown kind {classes!r}; expected one of {list(CLASS_KEYS)}")
+        if crop_size < 8 or label_stride < 1 or crop_size % label_stride:
+            raise ValueError(
+                f"crop_size, label_stride: expected crop_size >= 8 divisible by label_stride >= 1, "
+                f"got {crop_size} and {label_stride}"
+            )
+        if not 0 <= scale_jitter < 1 or shift_jitter < 0:
+            raise ValueError(
+                f"scale_jitter, shift_jitter: expected 0 <= scale < 1 and shift >= 0, got {scale_jitter} and {shift_jitter}"
+            )
+        if model_points < 1 or symmetry_steps < 1:
+            raise ValueError(f"model_points, symmetry_steps: expected >= 1, got {model_points} and {symmetry_steps}")
+        self.scenes = scenes
+        self.crop_size = int(crop_size)
+        self.label_size = self.crop_size // int(label_stride)
+        self.padding = float(padding)
+        self.scale_jitter = float(scale_jitter)
+        self.shift_jitter = float(shift_jitter)
+        self.augmentation = augmentation
+        self.classes = classes
+        models = getattr(scenes, "models", None)
+        if models is None:
+            raise ValueError(f"scenes: expected a dataset with a `models` dict, got {type(scenes).__name__}")
+        self.models = models
+        self.object_ids = sorted(int(i) for i in (object_ids if object_ids is not None else models))
+        self.min_visible_fraction = float(min_visible_fraction)
+        self.min_box_size = float(min_box_size)
+        self.model_points = int(model_points)
+        self.symmetry_steps = int(symmetry_steps)
+        self.labels = bool(labels)
+        self._regions: list[_Region] | None = None
+        self._points_cache: dict[int, Tensor] = {}
+
+    # ------------------------------------------------------------------ building
+    @property
+    def regions(self) -> list[_Region]:
+        """The kept region of every item, read from the scenes on first use."""
+        if self._regions is None:
+            self._regions = [region for index in range(len(self.scenes)) for region in self._scene_regions(index)]
+        return self._regions
+
+    def __len__(self) -> int:
+        return len(self.regions)
+
+    def _class_index(self, obj: dict) -> int:
+        if self.classes == "category":
+            if obj.get("category") is None:
+                raise ValueError(f"classes: 'category' needs objects with a category, got obj_id {obj.get('obj_id')}")
+            return category_id(obj["category"]) - 1
+        obj_id = int(obj["obj_id"])
+        if obj_id not in self.object_ids:
+            raise ValueError(f"object_ids: obj_id {obj_id} has no class; known obj_ids {self.object_ids}")
+        return self.object_ids.index(obj_id)
+
+    def _region_sizes(self, nominal: CropBox, bbox: Sequence[float]) -> tuple[CropBox, int, int]:
+        _, _, w, h = bbox
+        # Large enough for the largest jittered crop at the largest shift.
+        side = nominal.size * (1.0 + self.scale_jitter) + 2.0 * self.shift_jitter * max(w, h)
+        box = CropBox(center=nominal.center, size=side)
+        # Pixel density of the smallest (most zoomed-in) crop, so crops never upsample much.
+        density = 1.0 / (nominal.size * (1.0 - self.scale_jitter))
+        return box, max(8, int(np.ceil(side * density * self.crop_size))), max(4, int(np.ceil(side * density * self.label_size)))
+
+    def _scene_regions(self, index: int) -> list[_Region]:
+        item = self.scenes[index]
+        K = np.asarray(item["K"], dtype=np.float64)
+        mask_image = np.asarray(item["mask"])
+        points_image = None
+        regions = []
+        for obj in item["objects"]:
+            bbox = tuple(float(v) for v in obj["bbox_visib"])
+            if float(obj.get("visib_fract", 1.0)) < self.min_visible_fraction:
+                continue
+            if bbox[2] <= 0 or bbox[3] <= 0 or max(bbox[2], bbox[3]) < self.min_box_size:
+                continue
+            nominal = object_crop_box(bbox, self.padding)
+            box, rgb_size, label_size = self._region_sizes(nominal, bbox)
+            mask = coords = points = None
+            if self.labels:
+                if points_image is None:
+                    points_image = np.asarray(depth_to_point_map(np.asarray(item["depth"], dtype=np.float32), K), dtype=np.float32)
+                visible = (mask_image == int(obj["instance_id"])).astype(np.uint8)
+                mask = warp_crop(visible, box, label_size, nearest=True)
+                coords = warp_crop(np.asarray(item["coords"], dtype=np.float32), box, label_size, nearest=True)
+                points = warp_crop(points_image, box, label_size, nearest=True)
+            rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
+            target = self._target(obj, K, index)
+            regions.append(_Region(box, nominal, bbox, rgb, mask, coords, points, target))
+        return regions
+
+    def _target(self, obj: dict, K: np.ndarray, scene_index: int) -> dict[str, Tensor]:
+        symmetry: Symmetry = obj.get("symmetry") or Symmetry.none()
+        axis = symmetry.axis if symmetry.axis is not None else np.zeros(3)
+        if obj.get("category") == "mug" and obj.get("handle_visible") is False:
+            axis = _Y_AXIS
+        f32 = torch.float32
+        return {
+            "R": torch.as_tensor(np.asarray(obj["R"]), dtype=f32).reshape(3, 3),
+            "t": torch.as_tensor(np.asarray(obj["t"]), dtype=f32).reshape(3),
+            "K": torch.as_tensor(K, dtype=f32),
+            "class_index": torch.tensor(self._class_index(obj), dtype=torch.int64),
+            "center": torch.as_tensor(np.asarray(obj["center"]), dtype=f32).reshape(3),
+            "extents": torch.as_tensor(np.asarray(obj["size"]), dtype=f32).reshape(3),
+            "diagonal": torch.tensor(float(obj["scale"]), dtype=f32),
+            "symmetry_axis": torch.as_tensor(axis, dtype=f32),
+            "symmetry_rotations": torch.as_tensor(symmetry.rotation_candidates(), dtype=f32),
+            "symmetry_transforms": torch.as_tensor(symmetry.transforms(self.symmetry_steps), dtype=f32),
+            "scene_index": torch.tensor(scene_index, dtype=torch.int64),
+            "instance_id": torch.tensor(int(obj["instance_id"]), dtype=torch.int64),
+            "obj_id": torch.tensor(int(obj["obj_id"]), dtype=torch.int64),
+        }
+
+    def _model_points(self, obj_id: int) -> Tensor:
+        if obj_id not in self._points_cache:
+            if obj_id not in self.models:
+                raise ValueError(f"obj_id: no model {obj_id} in the dataset's models {sorted(self.models)}")
+            points = self.models[obj_id].sample_points(self.model_points, seed=obj_id)
+            self._points_cache[obj_id] = torch.as_tensor(points, dtype=torch.float32)
+        return self._points_cache[obj_id]
+
+    # ------------------------------------------------------------------ items
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Tensor]:
+        index, seed = (key, None) if isinstance(key, (int, np.integer)) else (int(key[0]), int(key[1]))
+        regions = self.regions
+        if not 0 <= index < len(regions):
+            raise IndexError(f"index: expected 0 <= index < {len(regions)}, got {index}")
+        region = regions[index]
+        box = region.nominal
+        if seed is not None:
+            box = jitter_crop_box(box, region.bbox, _seeded_rng(seed, index), self.scale_jitter, self.shift_jitter)
+        item = dict(region.target)
+        K = region.target["K"].double().numpy()
+        rgb = warp_crop(region.rgb, box, self.crop_size, nearest=False, source_box=region.box)
+        image = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float() / 255.0
+        if seed is not None and self.augmentation is not None:
+            image = self.augmentation(image, seed)
+        item["rgb"] = image
+        item["box_center"] = torch.tensor(box.center, dtype=torch.float32)
+        item["box_size"] = torch.tensor(box.size, dtype=torch.float32)
+        item["K_crop"] = torch.as_tensor(box.intrinsics(K, self.label_size), dtype=torch.float32)
+        item["model_points"] = self._model_points(int(region.target["obj_id"]))
+        if self.labels:
+            mask = warp_crop(region.mask, box, self.label_size, nearest=True, source_box=region.box)
+            coords = warp_crop(region.coords, box, self.label_size, nearest=True, source_box=region.box)
+            points = warp_crop(region.points, box, self.label_size, nearest=True, source_box=region.box)
+            item["mask"] = torch.from_numpy(mask > 0)
+            item["coords"] = torch.from_numpy(np.ascontiguousarray(coords)).permute(2, 0, 1)
+            item["points"] = torch.from_numpy(np.ascontiguousarray(points)).permute(2, 0, 1)
+        return item
+
+
+def _pad_stack(tensors: Sequence[Tensor], size: int) -> Tensor:
+    # Pad with identities: a repeated identity candidate never changes a minimum over candidates.
+    eye = torch.eye(size, dtype=tensors[0].dtype)
+    count = max(t.shape[0] for t in tensors)
+    return torch.stack([torch.cat([t, eye.expand(count - t.shape[0], size, size)]) for t in tensors])
+
+
+def collate_crops(items: Sequence[dict[str, Tensor]]) -> dict[str, Tensor]:
+    """Batch crop items: symmetry candidates are padded with identities, the rest stacked."""
+    if not items:
+        raise ValueError("items: expected at least one item, got none")
+    padded = {
+        "symmetry_rotations": _pad_stack([item["symmetry_rotations"] for item in items], 3),
+        "symmetry_transforms": _pad_stack([item["symmetry_transforms"] for item in items], 4),
+    }
+    rest = [{k: v for k, v in item.items() if k not in padded} for item in items]
+    return {**default_collate(rest), **padded}
+

@@ -1,0 +1,257 @@
+"""The LightningDataModule of the pose models: object crops of one or several scene datasets.
+
+A data config (configs/data/*.yaml) names its sources; each is a dataset root with a sampling
+ratio, the splits it contributes, and optionally how to generate it::
+
+    sources:
+      synthetic:
+        root: data/nocs
+        ratio: 1.0                  share of the training samples drawn from this source
+        splits: {train: train, val: val, test: test}   null skips a stage
+        generate:                   optional: create the dataset when root is missing
+          dataset: {...}            a configs/dataset/*.yaml config of the data engine
+          num_scenes: 1000
+          seed: 0
+          workers: 2
+
+Several sources are co-trained: each training sample comes from a source drawn with
+probability ``ratio / sum(ratios)`` (the usual answer to the synthetic-to-real gap, e.g. a
+synthetic set and a BOP-format real set). Validation and test crops come from every source that
+has the split, in order.
+
+``prepare_data`` (run once per node by Lightning) generates a missing source that has a
+``generate`` entry, saying so in one log line, reuses an existing one, and raises a ValueError
+naming the path for a missing source it cannot generate.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import numpy as np
+from torch.utils.data import ConcatDataset, DataLoader, Sampler
+
+from posenet.data.augmentation import ColorAugmentation
+from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
+
+__all__ = ["MixtureSampler", "PoseDataModule"]
+
+log = logging.getLogger(__name__)
+
+_STAGES = ("train", "val", "test")
+
+
+class MixtureSampler(Sampler):
+    """Seeded sampling from several concatenated datasets with given ratios.
+
+    Each epoch yields ``num_samples`` pairs ``(index, seed)``: ``index`` into the concatenation,
+    from a source drawn with probability proportional to its ratio and, within the source, from
+    a fresh random permutation (so every item of a source is seen before any repeats); ``seed``
+    is the sample's own seed for its jitter and augmentation. Lightning calls :meth:`set_epoch`,
+    so epochs differ and a given (seed, epoch) is always the same sequence.
+
+    Args:
+        sizes: number of items of each source.
+        ratios: sampling ratio of each source (non-negative, not all zero).
+        num_samples: samples per epoch.
+        seed: seed of the sampler.
+    """
+
+    def __init__(self, sizes: Sequence[int], ratios: Sequence[float], num_samples: int, seed: int = 0) -> None:
+        if len(sizes) != len(ratios) or not sizes:
+            raise ValueError(f"sizes, ratios: expected one ratio per source, got {len(sizes)} sizes and {len(ratios)} ratios")
+        ratios = np.asarray(ratios, dtype=np.float64)
+        if np.any(ratios < 0) or not np.isfinite(ratios).all() or ratios.sum() <= 0:
+            raise ValueError(f"ratios: expected non-negative ratios with a positive sum, got {ratios.tolist()}")
+        for size, ratio in zip(sizes, ratios):
+            if ratio > 0 and size < 1:
+                raise ValueError(f"sizes: a source with ratio {ratio} has no items")
+        if num_samples < 1:
+            raise ValueError(f"num_samples: expected >= 1, got {num_samples}")
+        self.sizes = [int(s) for s in sizes]
+        self.probabilities = ratios / ratios.sum()
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)[:-1]]).astype(np.int64)
+        self.num_samples = int(num_samples)
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch]))
+        sources = rng.choice(len(self.sizes), size=self.num_samples, p=self.probabilities)
+        indices = np.empty(self.num_samples, dtype=np.int64)
+        for source, size in enumerate(self.sizes):
+            picks = np.flatnonzero(sources == source)
+            if picks.size == 0:
+                continue
+            rounds = -(-picks.size // size)
+            order = np.concatenate([rng.permutation(size) for _ in range(rounds)])[: picks.size]
+            indices[picks] = self.offsets[source] + order
+        seeds = rng.integers(0, 2**63 - 1, size=self.num_samples)
+        return iter([(int(i), int(s)) for i, s in zip(indices, seeds)])
+
+
+class PoseDataModule(pl.LightningDataModule):
+    """Object crops of one or several scene datasets, for DirectPose, DenseCoords and Nocs.
+
+    Args:
+        sources: name -> ``{root, ratio, splits, generate}`` (see the module docstring).
+        crop: options of :class:`~posenet.data.crop_dataset.ObjectCropDataset` (crop_size,
+            label_stride, padding, scale_jitter, shift_jitter, min_visible_fraction,
+            min_box_size, model_points, symmetry_steps, labels).
+        augmentation: options of :class:`~posenet.data.augmentation.ColorAugmentation`; None
+            turns colour augmentation off.
+        classes: "category" or "object" (see ObjectCropDataset).
+        num_classes: the model's number of classes; more classes in the data is an error.
+        batch_size: training crops per step.
+        eval_batch_size: crops per validation or test batch.
+        epoch_size: training samples per epoch; None for the total of the training sources.
+        num_workers: DataLoader worker processes (0 loads in the training process).
+        seed: seed of the training sampler (jitter, augmentation, order).
+    """
+
+    def __init__(
+        self,
+        sources: Mapping[str, Mapping[str, Any]],
+        crop: Mapping[str, Any] | None = None,
+        augmentation: Mapping[str, Any] | None = None,
+        classes: str = "category",
+        num_classes: int = 6,
+        batch_size: int = 64,
+        eval_batch_size: int = 128,
+        epoch_size: int | None = None,
+        num_workers: int = 0,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if not sources:
+            raise ValueError("sources: expected at least one dataset source, got none")
+        self.sources = {str(name): dict(source) for name, source in sources.items()}
+        for name, source in self.sources.items():
+            if "root" not in source:
+                raise ValueError(f"sources.{name}: missing key 'root'")
+            source.setdefault("ratio", 1.0)
+            source["splits"] = {**{stage: stage for stage in _STAGES}, **dict(source.get("splits") or {})}
+        self.crop = dict(crop or {})
+        self.augmentation = ColorAugmentation(**augmentation) if augmentation is not None else None
+        self.classes = classes
+        self.num_classes = int(num_classes)
+        self.batch_size = int(batch_size)
+        self.eval_batch_size = int(eval_batch_size)
+        self.epoch_size = epoch_size
+        self.num_workers = int(num_workers)
+        self.seed = int(seed)
+        self.datasets: dict[str, list[ObjectCropDataset]] = {}
+
+    # ------------------------------------------------------------------ data on disk
+    def prepare_data(self) -> None:
+        """Generate every missing source that says how; refuse a missing one that does not."""
+        for name, source in self.sources.items():
+            root = Path(source["root"])
+            if root.exists():
+                continue
+            generate = source.get("generate")
+            if not generate:
+                raise ValueError(
+                    f"sources.{name}.root: no dataset at {root}, and the source has no 'generate' "
+                    f"entry to create it; generate it (python -m posenet.data.generate) or fix the path"
+                )
+            from posenet.data.generate import generate_dataset
+
+            log.info(
+                "dataset %s: %s is missing, generating %d scenes (seed %d, %d workers)",
+                name, root, int(generate["num_scenes"]), int(generate.get("seed", 0)), int(generate.get("workers", 1)),
+            )
+            generate_dataset(
+                generate["dataset"],
+                output_dir=root,
+                num_scenes=int(generate["num_scenes"]),
+                seed=int(generate.get("seed", 0)),
+                workers=int(generate.get("workers", 1)),
+                progress=bool(generate.get("progress", True)),
+            )
+
+    def _crops(self, stage: str) -> list[ObjectCropDataset]:
+        from posenet.data import SceneDataset
+
+        datasets = []
+        object_ids = None
+        if self.classes == "object":
+            object_ids = sorted({int(i) for name in self.sources for i in self._models(name)})
+            if len(object_ids) > self.num_classes:
+                raise ValueError(
+                    f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
+                    f"more than the model's {self.num_classes} classes"
+                )
+        for name, source in self.sources.items():
+            split = source["splits"].get(stage)
+            if split is None or (stage == "train" and float(source["ratio"]) == 0):
+                continue
+            scenes = SceneDataset(source["root"], split=split)
+            options = dict(self.crop)
+            if stage != "train":
+                # Evaluation crops are never jittered: keep no margin for jitter around them.
+                options.update(scale_jitter=0.0, shift_jitter=0.0)
+            datasets.append(
+                ObjectCropDataset(
+                    scenes,
+                    augmentation=self.augmentation if stage == "train" else None,
+                    classes=self.classes,
+                    object_ids=object_ids,
+                    **options,
+                )
+            )
+        return datasets
+
+    def _models(self, name: str) -> Mapping[int, Any]:
+        from posenet.data import SceneDataset
+
+        return SceneDataset(self.sources[name]["root"]).models
+
+    def setup(self, stage: str | None = None) -> None:
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), None: _STAGES}.get(stage, ())
+        for split in wanted:
+            if split not in self.datasets:
+                self.datasets[split] = self._crops(split)
+
+    # ------------------------------------------------------------------ loaders
+    def _loader(self, datasets: list[ObjectCropDataset], batch_size: int, sampler: Sampler | None) -> DataLoader:
+        return DataLoader(
+            ConcatDataset(datasets),
+            batch_size=batch_size,
+            sampler=sampler,
+            shuffle=False,
+            collate_fn=collate_crops,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        datasets = self.datasets["train"]
+        if not datasets:
+            raise ValueError("sources: no source has a training split with a positive ratio")
+        sizes = [len(d) for d in datasets]
+        ratios = [float(s["ratio"]) for s in self.sources.values() if s["splits"].get("train") is not None and float(s["ratio"]) > 0]
+        num_samples = int(self.epoch_size) if self.epoch_size else sum(sizes)
+        return self._loader(datasets, self.batch_size, MixtureSampler(sizes, ratios, num_samples, self.seed))
+
+    def _evaluation_loader(self, stage: str) -> DataLoader:
+        datasets = self.datasets[stage]
+        if not datasets or sum(len(d) for d in datasets) == 0:
+            raise ValueError(f"sources: no source has {stage} crops (splits.{stage})")
+        return self._loader(datasets, self.eval_batch_size, None)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._evaluation_loader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self._evaluation_loader("test")

@@ -1,0 +1,259 @@
+"""Dense correspondence models: a crop to a visible mask and a normalised coordinate map.
+
+The shared machinery of :class:`~posenet.models.dense_coords.DenseCoords` (instance level,
+coordinates normalised by the object's extent, rigid fit) and :class:`~posenet.models.nocs.Nocs`
+(category level, NOCS coordinates, similarity fit). An encoder-decoder predicts, at a reduced
+resolution, per class a mask logit and three coordinates, regressed in [0, 1] (L1) or classified
+into bins per axis (cross-entropy); the channels of the crop's class are kept. Losses are a mask
+BCE and the coordinate loss on visible pixels, the minimum over the ground truth under each
+symmetry transform (:func:`posenet.models.losses.symmetric_coordinate_loss`).
+
+Validation and test fit a pose to the predicted correspondences with RANSAC-Umeyama
+(:func:`posenet.geometry.ransac.ransac_umeyama`) against the camera points of the crop's depth
+and log rotation and translation errors and 5deg5cm / 10deg10cm accuracies
+(:class:`posenet.metrics.pose_accuracy.PoseAccuracy`, which reduces across processes).
+
+Batches (:class:`posenet.data.crop_dataset.ObjectCropDataset`) add to DirectPose's keys:
+``mask`` (B, L, L) bool visible mask, ``coords`` (B, 3, L, L) object coordinates in metres,
+``points`` (B, 3, L, L) camera points of the depth (0 where missing), ``center`` (B, 3),
+``extents`` (B, 3), ``diagonal`` (B,) of the model's bounding box, and ``symmetry_transforms``
+(B, M, 4, 4); L is the label resolution, the crop size over the output stride.
+"""
+
+from __future__ import annotations
+
+import os
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor, nn
+
+from posenet.geometry.ransac import ransac_umeyama
+from posenet.metrics.pose import symmetric_rotation_error
+from posenet.metrics.pose_accuracy import PoseAccuracy
+from posenet.models.backbones import EncoderDecoder
+from posenet.models.image_normalization import ImageNormalization
+from posenet.models.losses import COORDINATE_LOSSES, mask_loss, symmetric_coordinate_loss, symmetric_coordinate_targets
+from posenet.models.metric_logging import log_pose_accuracy
+from posenet.models.optimization import configure_optimization
+
+__all__ = ["DenseCorrespondence"]
+
+
+class DenseCorrespondence(pl.LightningModule):
+    """Mask and normalised coordinates per pixel, and poses fitted to them.
+
+    Subclasses fix the coordinate frame (:attr:`frame`): "extent" normalises object
+    coordinates by the model's bounding box per axis and fits a rigid pose; "nocs" normalises
+    by the box diagonal (NOCS) and fits a similarity (scale, rotation, translation).
+
+    Args:
+        num_classes: objects (instance level) or categories (category level) with own outputs.
+        coordinates: "l1" (regression) or "bins" (classification into ``bins`` per axis).
+        bins: bins per axis for "bins".
+        encoder: "small", "resnet18" or "resnet34".
+        weights_path: a local ResNet state_dict; None for random weights.
+        base_channels: first-level channels of the small encoder.
+        levels: levels of the small encoder.
+        output_stride: input pixels per output pixel (2: 64 px crops give 32 px maps).
+        decoder_width: channels of the decoder's coarsest step.
+        mask_weight: weight of the mask loss.
+        coordinate_weight: weight of the coordinate loss.
+        mask_threshold: probability above which a pixel is used for the fit.
+        ransac_threshold: RANSAC inlier threshold, a fraction of the model diameter.
+        ransac_iterations: most RANSAC hypotheses per object.
+        optimizer: "adam" or "adamw".
+        lr: learning rate.
+        weight_decay: weight decay.
+        scheduler: "cosine" or "constant".
+        warmup_steps: linear warm-up steps.
+    """
+
+    frame: str = "extent"
+
+    def __init__(
+        self,
+        num_classes: int,
+        coordinates: str = "l1",
+        bins: int = 32,
+        encoder: str = "small",
+        weights_path: str | os.PathLike | None = None,
+        base_channels: int = 16,
+        levels: int = 5,
+        output_stride: int = 2,
+        decoder_width: int = 128,
+        mask_weight: float = 1.0,
+        coordinate_weight: float = 1.0,
+        mask_threshold: float = 0.5,
+        ransac_threshold: float = 0.1,
+        ransac_iterations: int = 128,
+        optimizer: str = "adam",
+        lr: float = 1e-3,
+        weight_decay: float = 0.0,
+        scheduler: str = "cosine",
+        warmup_steps: int = 0,
+    ) -> None:
+        super().__init__()
+        if coordinates not in COORDINATE_LOSSES:
+            raise ValueError(
+                f"coordinates: unknown kind {coordinates!r}; expected one of {list(COORDINATE_LOSSES)}"
+            )
+        if num_classes < 1:
+            raise ValueError(f"num_classes: expected >= 1, got {num_classes}")
+        if coordinates == "bins" and bins < 2:
+            raise ValueError(f"bins: expected >= 2 bins per axis, got {bins}")
+        self.save_hyperparameters()
+        self.normalize_image = ImageNormalization()
+        self.network = EncoderDecoder(
+            encoder, output_stride, weights_path, base_channels, levels, decoder_width
+        )
+        self.per_class = 1 + 3 * (bins if coordinates == "bins" else 1)
+        width = self.network.out_channels
+        self.head = nn.Sequential(
+            nn.Conv2d(width, width, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(width, num_classes * self.per_class, 1),
+        )
+        self.val_accuracy = PoseAccuracy()
+        self.test_accuracy = PoseAccuracy()
+
+    # ----------------------------------------------------------------- coordinate frames
+    def normalize(self, coords: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Object coordinates (B, ..., 3, H, W), metres, to network targets in [0, 1].
+
+        "extent": ``(p - center) / extents + 0.5`` per axis (GDR-Net); "nocs":
+        ``(p - center) / diagonal + 0.5`` (NOCS).
+        """
+        # Broadcast the per-object box (B, 3) over any candidate dimensions and the pixels.
+        middle = [1] * (coords.dim() - 4)
+        center = batch["center"].view(coords.shape[0], *middle, 3, 1, 1)
+        scale = self._frame_scale(batch).view(coords.shape[0], *middle, -1, 1, 1)
+        return (coords - center) / scale + 0.5
+
+    def fit_source(self, normalized: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Predicted coordinates (B, 3, H, W) in [0, 1] to the source points of the fit: object
+        points in metres ("extent") or NOCS coordinates minus 0.5 ("nocs")."""
+        if self.frame == "nocs":
+            return normalized - 0.5
+        return (normalized - 0.5) * batch["extents"][..., None, None] + batch["center"][..., None, None]
+
+    def fit_target(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """The ground-truth pose the fitted pose is compared with: the CAD pose ``(R, t)``
+        ("extent") or the NOCS pose ``(R, R center + t)`` ("nocs")."""
+        R, t = batch["R"], batch["t"]
+        if self.frame == "nocs":
+            return R, (R @ batch["center"].unsqueeze(-1)).squeeze(-1) + t
+        return R, t
+
+    def _frame_scale(self, batch: dict[str, Tensor]) -> Tensor:
+        if self.frame == "nocs":
+            return batch["diagonal"].unsqueeze(-1)  # (B, 1): the same for the three axes
+        return batch["extents"]
+
+    # ----------------------------------------------------------------- network
+    def forward(self, rgb: Tensor, class_index: Tensor) -> tuple[Tensor, Tensor]:
+        """Mask logits and coordinate outputs of the crop's class.
+
+        Args:
+            rgb: crops in [0, 1], shape (B, 3, S, S).
+            class_index: class of each crop, (B,) int64 in [0, num_classes).
+
+        Returns:
+            mask logits (B, L, L) and, for "l1", coordinates in [0, 1] (B, 3, L, L), for
+            "bins", logits (B, 3, bins, L, L).
+        """
+        if class_index.shape != rgb.shape[:1]:
+            raise ValueError(f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}")
+        if bool((class_index < 0).any() or (class_index >= self.hparams.num_classes).any()):
+            raise ValueError(f"class_index: expected values in [0, {self.hparams.num_classes}), got {class_index.tolist()}")
+        out = self.head(self.network(self.normalize_image(rgb)))
+        b, _, h, w = out.shape
+        out = out.view(b, self.hparams.num_classes, self.per_class, h, w)
+        out = out[torch.arange(b, device=out.device), class_index]
+        mask_logits = out[:, 0]
+        if self.hparams.coordinates == "bins":
+            return mask_logits, out[:, 1:].reshape(b, 3, self.hparams.bins, h, w)
+        return mask_logits, torch.sigmoid(out[:, 1:])
+
+    def decode_coordinates(self, prediction: Tensor) -> Tensor:
+        """Coordinates in [0, 1] (B, 3, L, L) of the network's coordinate output (bin centres
+        of the most likely bins for "bins")."""
+        if self.hparams.coordinates == "bins":
+            return (prediction.argmax(dim=2).to(prediction.dtype) + 0.5) / self.hparams.bins
+        return prediction
+
+    # ----------------------------------------------------------------- losses
+    def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        mask_logits, prediction = self(batch["rgb"], batch["class_index"])
+        mask = batch["mask"]
+        candidates = symmetric_coordinate_targets(batch["coords"], batch["symmetry_transforms"])
+        targets = self.normalize(candidates, batch).clamp(0.0, 1.0)
+        coordinate = symmetric_coordinate_loss(prediction, targets, mask, self.hparams.coordinates)
+        mask_term = mask_loss(mask_logits, mask)
+        total = self.hparams.mask_weight * mask_term + self.hparams.coordinate_weight * coordinate
+        return total, mask_term, coordinate
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        total, mask_term, coordinate = self._loss(batch)
+        size = batch["rgb"].shape[0]
+        self.log("train/loss", total, prog_bar=True, batch_size=size)
+        self.log("train/mask_loss", mask_term, batch_size=size)
+        self.log("train/coordinate_loss", coordinate, batch_size=size)
+        return total
+
+    # ----------------------------------------------------------------- pose fitting
+    def fit_pose(self, batch: dict[str, Tensor], seed: int = 0) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Poses fitted to the predicted correspondences.
+
+        Args:
+            batch: a batch with ``rgb``, ``class_index`` and ``points``.
+            seed: seed of the RANSAC samples.
+
+        Returns:
+            ``(scale (B,), R (B, 3, 3), t (B, 3), success (B,) bool)``; failed fits (too few
+            points, too few inliers) have ``success`` False and are counted as misses.
+        """
+        mask_logits, prediction = self(batch["rgb"], batch["class_index"])
+        source = self.fit_source(self.decode_coordinates(prediction), batch)  # (B, 3, L, L)
+        points = batch["points"]
+        valid = (torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)
+        src = source.flatten(2).transpose(1, 2)
+        dst = points.flatten(2).transpose(1, 2)
+        result = ransac_umeyama(
+            src.double(),
+            dst.double(),
+            valid.flatten(1),
+            with_scale=self.frame == "nocs",
+            threshold=self.hparams.ransac_threshold,
+            max_iterations=self.hparams.ransac_iterations,
+            seed=seed,
+        )
+        dtype = points.dtype
+        return result.scale.to(dtype), result.R.to(dtype), result.t.to(dtype), result.success
+
+    def _evaluate(self, batch: dict[str, Tensor], batch_idx: int, metric: PoseAccuracy) -> None:
+        _, R, t, success = self.fit_pose(batch, seed=batch_idx)
+        R_gt, t_gt = self.fit_target(batch)
+        # A failed fit may hold NaN; its error is replaced by inf and it counts as a miss.
+        R_safe = torch.where(success[:, None, None], R, R_gt)
+        errors = symmetric_rotation_error(R_safe, R_gt, batch.get("symmetry_axis"), batch.get("symmetry_rotations"))
+        errors = torch.where(success, errors, torch.full_like(errors, float("inf")))
+        metric.update(torch.nan_to_num(R), torch.nan_to_num(t), R_gt, t_gt, success=success, rotation_errors=errors)
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        total, _, _ = self._loss(batch)
+        self.log("val/loss", total, batch_size=batch["rgb"].shape[0])
+        self._evaluate(batch, batch_idx, self.val_accuracy)
+
+    def on_validation_epoch_end(self) -> None:
+        log_pose_accuracy(self, "val", self.val_accuracy)
+
+    def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._evaluate(batch, batch_idx, self.test_accuracy)
+
+    def on_test_epoch_end(self) -> None:
+        log_pose_accuracy(self, "test", self.test_accuracy)
+
+    def configure_optimizers(self) -> dict:
+        h = self.hparams
+        return configure_optimization(self, h.optimizer, h.lr, h.weight_decay, h.scheduler, h.warmup_steps)

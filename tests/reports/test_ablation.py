@@ -1,0 +1,142 @@
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from posenet.reports.ablation import (
+    MixedRunsError,
+    error_statistics,
+    find_runs,
+    main,
+    summarize_runs,
+    write_summary,
+)
+from posenet.reports.run_files import load_test_errors, save_test_errors
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def _fake_run(directory: Path, representation: str, seed: int, errors_deg, name="rotation_sanity", loss="chordal"):
+    directory.mkdir(parents=True)
+    OmegaConf.save(
+        OmegaConf.create({"name": name, "seed": seed, "model": {"rotation": representation, "loss": loss}}),
+        directory / "config.yaml",
+    )
+    errors = np.deg2rad(np.asarray(errors_deg, dtype=np.float64))
+    save_test_errors(directory / "test_errors.npz", errors, np.linspace(0.0, np.pi, errors.size))
+    return directory
+
+
+def test_statistics_of_a_hand_made_error_list():
+    stats = error_statistics(np.deg2rad(np.arange(1.0, 11.0)))
+    # 1..10 deg: linear percentiles at ranks 0.9 * 9 = 8.1 and 0.99 * 9 = 8.91.
+    assert stats["mean"] == pytest.approx(5.5)
+    assert stats["median"] == pytest.approx(5.5)
+    assert stats["p90"] == pytest.approx(9.1)
+    assert stats["p99"] == pytest.approx(9.91)
+    assert stats["max"] == pytest.approx(10.0)
+    assert stats["share_above_30deg"] == 0.0
+    stats = error_statistics(np.deg2rad([10.0, 20.0, 30.0, 40.0, 170.0]))
+    assert stats["share_above_30deg"] == pytest.approx(40.0)  # 30 itself is not above 30
+    assert stats["median"] == pytest.approx(30.0)
+    with pytest.raises(ValueError, match="errors"):
+        error_statistics(np.array([0.1, np.nan]))
+
+
+def test_summary_mean_and_std_over_seeds(tmp_path):
+    _fake_run(tmp_path / "0", "rot6d", 0, [1.0, 2.0, 3.0, 4.0])
+    _fake_run(tmp_path / "1", "rot6d", 1, [3.0, 4.0, 5.0, 6.0])
+    _fake_run(tmp_path / "2", "euler", 0, [10.0, 20.0, 40.0, 170.0])
+    (tmp_path / "3").mkdir()
+    OmegaConf.save(OmegaConf.create({"name": "rotation_sanity"}), tmp_path / "3" / "config.yaml")
+    runs, skipped = find_runs(tmp_path)
+    summary = summarize_runs(runs, skipped)
+    assert [row["representation"] for row in summary.rows] == ["euler", "rot6d"]  # table order
+    rot6d = summary.rows[1]
+    assert rot6d["runs"] == 2 and rot6d["seeds"] == [0, 1]
+    # Run means 2.5 and 4.5: mean 3.5, sample std sqrt(2); maxima 4 and 6.
+    assert rot6d["mean_mean"] == pytest.approx(3.5)
+    assert rot6d["mean_std"] == pytest.approx(np.sqrt(2.0))
+    assert rot6d["max_mean"] == pytest.approx(5.0)
+    euler = summary.rows[0]
+    assert euler["share_above_30deg_mean"] == pytest.approx(50.0)
+    assert euler["mean_std"] is None  # a single run has no spread
+    assert skipped == [tmp_path / "3"]
+
+    paths = write_summary(summary, tmp_path / "report")
+    with open(paths["csv"]) as file:
+        rows = list(csv.DictReader(file))
+    assert [r["representation"] for r in rows] == ["euler", "rot6d"]
+    assert float(rows[1]["mean_mean"]) == pytest.approx(3.5)
+    payload = json.loads(paths["json"].read_text())
+    assert len(payload["runs"]) == 3 and payload["skipped"] == [str(tmp_path / "3")]
+    markdown = paths["markdown"].read_text()
+    assert "| rot6d | 2 | 3.50 ± 1.41 |" in markdown
+    assert str(tmp_path / "2") in markdown
+    for kind in ("cdf", "error_vs_angle"):
+        assert paths[kind].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("field", ["name", "loss"])
+def test_summary_refuses_mixed_runs(tmp_path, field):
+    _fake_run(tmp_path / "0", "rot6d", 0, [1.0, 2.0])
+    other = {"name": "rotation_pose"} if field == "name" else {"loss": "geodesic"}
+    _fake_run(tmp_path / "1", "rot9d", 0, [1.0, 2.0], **other)
+    runs, _ = find_runs(tmp_path)
+    with pytest.raises(MixedRunsError, match="rotation_pose" if field == "name" else "geodesic"):
+        summarize_runs(runs)
+    assert main([str(tmp_path)]) == 2
+
+
+def test_summary_refuses_different_test_sets(tmp_path):
+    _fake_run(tmp_path / "0", "rot6d", 0, [1.0, 2.0])
+    _fake_run(tmp_path / "1", "rot9d", 0, [1.0, 2.0, 3.0])
+    with pytest.raises(MixedRunsError, match="test set"):
+        summarize_runs(find_runs(tmp_path)[0])
+
+
+def test_missing_and_corrupt_inputs_name_the_path(tmp_path):
+    with pytest.raises(ValueError, match="no finished run"):
+        find_runs(tmp_path)
+    with pytest.raises(ValueError, match="no such directory"):
+        find_runs(tmp_path / "absent")
+    bad = tmp_path / "broken.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="broken.npz"):
+        load_test_errors(bad)
+
+
+@pytest.mark.slow
+def test_real_miniature_sweep_gives_one_row_per_run(tmp_path):
+    """A real multirun of train.py, a few steps per representation, then the report CLI."""
+    sweep = tmp_path / "sweep"
+    representations = ["euler", "axis_angle", "quaternion", "rot6d", "rot9d"]
+    command = [
+        sys.executable, "train.py", "-m", "experiment=rotation_sanity",
+        f"model.rotation={','.join(representations)}", "seed=0",
+        "trainer.max_steps=3", "trainer.val_check_interval=3", "data.val_size=64",
+        "data.test_size=500", "~callbacks.progress_bar", f"hydra.sweep.dir={sweep}",
+    ]
+    done = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.count("checkpoint: ") == 5
+    report = subprocess.run(
+        [sys.executable, "-m", "posenet.reports.ablation", str(sweep)],
+        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
+    )
+    assert report.returncode == 0, report.stderr
+    payload = json.loads((sweep / "summary.json").read_text())
+    assert [row["representation"] for row in payload["rows"]] == representations
+    assert {Path(run["path"]).name for run in payload["runs"]} == {str(n) for n in range(5)}
+    for run in payload["runs"]:
+        config = OmegaConf.load(Path(run["path"]) / "config.yaml")
+        assert config.model.rotation == run["representation"]
+        errors, angles = load_test_errors(Path(run["path"]) / "test_errors.npz")
+        assert errors.shape == angles.shape == (500,)
+        assert run["max"] == pytest.approx(np.rad2deg(errors.max()))
+    assert payload["test_samples"] == 500 and payload["experiment"] == "rotation_sanity"
