@@ -223,7 +223,7 @@ def box3d_iou(
 
     Note:
         Computed in float64 with numpy and scipy, vectorised over pairs except for one convex
-        hull per pair that overlaps partially (about 0.1 ms each); pairs where one box lies
+        hull per pair that overlaps partially (about 0.3 ms each); pairs where one box lies
         inside the other or that do not meet skip the hull.
 
     Example:

@@ -5,8 +5,9 @@ Two engines answer the same questions:
 - ``"kdtree"``: one :class:`scipy.spatial.cKDTree` per cloud, built once over the cloud's valid
   points and queried with all CPU cores (``workers=-1``). The choice on the CPU.
 - ``"brute_force"``: batched squared distances on the tensor's device, computed for a chunk of
-  query points at a time so that at most ``chunk_elements`` distances (default ``2**24``, 64 MiB in
-  float32) exist at once. The choice on GPUs, where it needs no transfer to the host.
+  query points of every cloud at a time so that at most ``max(chunk_elements, B * M)`` distances
+  exist at once (B clouds of M points; default ``2**24``, 64 MiB in float32). The choice on GPUs,
+  where it needs no transfer to the host.
 
 ``"auto"`` picks ``"kdtree"`` for CPU tensors and ``"brute_force"`` otherwise.
 
@@ -88,6 +89,18 @@ def _squared_norms(points: Tensor, valid: Tensor) -> Tensor:
     return norms.masked_fill(~valid, math.inf)
 
 
+def _centred(points: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Each cloud's valid centroid (B, 1, 3), the points around it and their ranking norms.
+
+    Ranking in a frame centred on each cloud keeps ``|a|^2 - 2 a.b + |b|^2`` accurate for clouds
+    far from the origin (objects a metre in front of the camera).
+    """
+    count = valid.sum(-1, keepdim=True).clamp(min=1).unsqueeze(-1)
+    centre = (points * valid.unsqueeze(-1)).sum(-2, keepdim=True) / count
+    centred = points - centre
+    return centre, centred, _squared_norms(centred, valid)
+
+
 def _ranking_distances(queries: Tensor, points: Tensor, point_norms: Tensor) -> Tensor:
     """Squared distances up to the per-query constant ``|q|^2`` (enough to rank candidates)."""
     return point_norms.unsqueeze(-2) - 2.0 * queries @ points.transpose(-1, -2)
@@ -134,12 +147,7 @@ class NearestNeighbors:
                 for cloud, keep in zip(points_np, self._valid_indices)
             ]
         else:
-            # Ranking in a frame centred on each cloud keeps |a|^2 - 2 a.b + |b|^2 accurate for
-            # clouds far from the origin (objects a metre in front of the camera).
-            count = self.valid.sum(-1, keepdim=True).clamp(min=1).unsqueeze(-1)
-            self._centre = (points * self.valid.unsqueeze(-1)).sum(-2, keepdim=True) / count
-            self._centred = points - self._centre
-            self._norms = _squared_norms(self._centred, self.valid)
+            self._centre, self._centred, self._norms = _centred(points, self.valid)
 
     def query(
         self, queries: Tensor, max_distance: float = math.inf, clouds: Tensor | None = None
@@ -262,6 +270,10 @@ def knn(
         raise ValueError(f"k: expected a positive integer, got {k}")
     k = int(k)
     lead, count = points.shape[:-2], points.shape[-2]
+    if mask is not None and mask.shape != points.shape[:-1]:
+        raise ValueError(
+            f"mask: expected shape {tuple(points.shape[:-1])}, got {tuple(mask.shape)}"
+        )
     flat = points.reshape(-1, count, 3)
     flat_mask = None if mask is None else mask.reshape(-1, count)
     valid = _check_cloud("points", flat, flat_mask)
@@ -301,9 +313,7 @@ def _knn_kdtree(points: Tensor, valid: Tensor, k: int) -> Tensor:
 
 
 def _knn_brute_force(points: Tensor, valid: Tensor, k: int, chunk_elements: int) -> Tensor:
-    count = valid.sum(-1, keepdim=True).clamp(min=1).unsqueeze(-1)
-    centred = points - (points * valid.unsqueeze(-1)).sum(-2, keepdim=True) / count
-    norms = _squared_norms(centred, valid)
+    _, centred, norms = _centred(points, valid)
     width = min(k, points.shape[1])
     rows = max(1, chunk_elements // max(1, points.shape[0] * points.shape[1]))
     chunks = []

@@ -100,6 +100,8 @@ def test_bad_inputs():
         NearestNeighbors(torch.rand(1, 5, 3), torch.ones(1, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match="queries"):
         NearestNeighbors(torch.rand(2, 5, 3)).query(torch.rand(1, 5, 3))
+    with pytest.raises(ValueError, match=r"mask: expected shape \(2, 5\)"):
+        knn(torch.rand(2, 5, 3), 2, torch.ones(2, 4, dtype=torch.bool))
     with pytest.raises(ValueError, match="k: expected a positive integer"):
         knn(torch.rand(5, 3), 0)
     with pytest.raises(ValueError, match="chunk_elements"):
