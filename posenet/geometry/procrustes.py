@@ -51,14 +51,16 @@ def _fit(
     total = weights.sum(-1, keepdim=True)
     # Clamping keeps all-zero weights finite (they are flagged by too_few).
     normalised = (weights / total.clamp_min(torch.finfo(weights.dtype).tiny)).unsqueeze(-1)
-    src_mean = (normalised * src).sum(-2)
-    dst_mean = (normalised * dst).sum(-2)
-    src_centered = src - src_mean.unsqueeze(-2)
-    dst_centered = dst - dst_mean.unsqueeze(-2)
+    share = normalised.transpose(-1, -2)  # (..., 1, N): weighted sums as matrix products
+    src_mean = share @ src  # (..., 1, 3)
+    dst_mean = share @ dst
+    src_centered = src - src_mean
+    dst_centered = dst - dst_mean
     weighted_src = normalised * src_centered
     cross_covariance = dst_centered.transpose(-1, -2) @ weighted_src
     src_covariance = src_centered.transpose(-1, -2) @ weighted_src
     dst_covariance = dst_centered.transpose(-1, -2) @ (normalised * dst_centered)
+    src_mean, dst_mean = src_mean.squeeze(-2), dst_mean.squeeze(-2)
 
     # roma's projection maximises <R, cross_covariance> over SO(3): the determinant-corrected
     # U diag(1, 1, d) V^T, with a backward pass that stays finite for repeated singular values.
@@ -73,18 +75,27 @@ def _fit(
         scale = torch.ones_like(src_variance)
     t = dst_mean - scale.unsqueeze(-1) * (R @ src_mean.unsqueeze(-1)).squeeze(-1)
 
-    failures = {"too_few": (weights > 0).sum(-1) < MIN_POINTS}
-    share = normalised.squeeze(-1)
-    for name, points, covariance in (("src", src, src_covariance), ("dst", dst, dst_covariance)):
-        moment = (share * (points**2).sum(-1)).sum(-1)
+    failures = {"too_few": (weights > 0).sum(-1, dtype=torch.int32) < MIN_POINTS}
+    for name, mean, covariance in (
+        ("src", src_mean, src_covariance),
+        ("dst", dst_mean, dst_covariance),
+    ):
+        # The mean squared norm about the origin: the variance plus the squared mean.
+        moment = covariance.diagonal(dim1=-2, dim2=-1).sum(-1) + (mean**2).sum(-1)
         failures[f"{name}_coincident"], failures[f"{name}_collinear"] = _degenerate_spread(
             covariance, moment
         )
     return scale, R, t, failures
 
 
+def _all_finite(x: Tensor) -> bool:
+    # A finite sum proves every value finite (one reduction); the element test runs only when
+    # the sum is not (NaN, inf or overflow).
+    return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
+
+
 def _prepare(
-    src: Tensor, dst: Tensor, weights: Tensor | None
+    src: Tensor, dst: Tensor, weights: Tensor | None, check_finite: bool = True
 ) -> tuple[Tensor, Tensor, Tensor]:
     for name, value in (("src", src), ("dst", dst)):
         if not isinstance(value, Tensor):
@@ -111,18 +122,23 @@ def _prepare(
                 f"got {tuple(weights.shape)}"
             )
         weights = weights.to(dtype)
-        if not bool(torch.isfinite(weights).all()):
+        if check_finite and not _all_finite(weights):
             raise ValueError("weights: expected finite values, got NaN or inf")
         if bool((weights < 0).any()):
             raise ValueError(f"weights: expected values >= 0, got a minimum of {float(weights.min()):.3g}")
     for name, value in (("src", src), ("dst", dst)):
-        if not bool(torch.isfinite(value).all()):
+        if check_finite and not _all_finite(value):
             raise ValueError(f"{name}: expected finite values, got NaN or inf")
     return src, dst, weights
 
 
 def umeyama_with_validity(
-    src: Tensor, dst: Tensor, weights: Tensor | None = None, with_scale: bool = True
+    src: Tensor,
+    dst: Tensor,
+    weights: Tensor | None = None,
+    with_scale: bool = True,
+    *,
+    check_finite: bool = True,
 ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Like :func:`umeyama`, but degenerate batch elements are flagged instead of raising.
 
@@ -135,14 +151,16 @@ def umeyama_with_validity(
         dst: corresponding destination points, shape (..., N, 3).
         weights: non-negative weights per correspondence, shape (..., N); None for all ones.
         with_scale: fit the isotropic scale; False fits a rigid transform and returns scale 1.
+        check_finite: scan the inputs for NaN and inf (as scipy's ``check_finite``); callers
+            that have checked them already (RANSAC, on every chunk) skip the scan.
 
     Returns:
         ``(scale, R, t, valid)``: scale (...), R (..., 3, 3), t (..., 3), valid (...) bool.
 
     Raises:
-        ValueError: wrong shapes or dtypes, NaN or inf, negative weights.
+        ValueError: wrong shapes or dtypes, NaN or inf (when ``check_finite``), negative weights.
     """
-    src, dst, weights = _prepare(src, dst, weights)
+    src, dst, weights = _prepare(src, dst, weights, check_finite)
     scale, R, t, failures = _fit(src, dst, weights, with_scale)
     valid = ~torch.stack(list(failures.values())).any(0)
     nan = torch.tensor(float("nan"), dtype=R.dtype, device=R.device)

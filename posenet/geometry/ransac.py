@@ -82,7 +82,8 @@ def _check_inputs(src: Tensor, dst: Tensor, mask: Tensor | None) -> Tensor:
         given = f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, Tensor) else type(mask).__name__
         raise ValueError(f"mask: expected a bool tensor of shape {tuple(src.shape[:-1])}, got {given}")
     for name, value in (("src", src), ("dst", dst)):
-        if not bool((torch.isfinite(value).all(-1) | ~mask).all()):
+        # A finite total proves every value finite; only otherwise look at the valid points.
+        if not bool(torch.isfinite(value.sum())) and not bool((torch.isfinite(value).all(-1) | ~mask).all()):
             raise ValueError(f"{name}: expected finite values at valid (mask=True) points, got NaN or inf")
     return mask
 
@@ -103,13 +104,10 @@ def _check_options(
 
 
 def _diameters(
-    diameter: float | Tensor | None, src: Tensor, mask: Tensor, centre: Tensor, batch: torch.Size
+    diameter: float | Tensor, batch: torch.Size, dtype: torch.dtype, device: torch.device
 ) -> Tensor:
-    if diameter is None:
-        # SPD's estimate: twice the largest distance of a valid point from the valid centroid.
-        radius = torch.where(mask, (src - centre.unsqueeze(-2)).norm(dim=-1), 0.0)
-        return 2.0 * radius.amax(-1)
-    value = torch.as_tensor(diameter, dtype=src.dtype, device=src.device)
+    """A given diameter as one value per instance, shape (B,)."""
+    value = torch.as_tensor(diameter, dtype=dtype, device=device)
     try:
         value = value.expand(batch)
     except RuntimeError:
@@ -125,13 +123,19 @@ def _diameters(
 def _point_features(x: Tensor, y: Tensor, valid: Tensor) -> Tensor:
     """Per-point features p, shape (B, 18, N), with ||s R x + t - y||^2 = h(s, R, t) . p.
 
-    Invalid points (zero x and y) get an infinite |y|^2, so that no hypothesis counts them as
-    inliers and no separate mask pass over the residuals is needed.
+    ``x`` and ``y`` are centred points in (B, 3, N) layout, zero at invalid points, which get an
+    infinite |y|^2 so that no hypothesis counts them as inliers and no mask pass over the
+    residuals is needed.
     """
-    outer = (y.unsqueeze(-1) * x.unsqueeze(-2)).flatten(-2)  # y_i x_j at 3 i + j
-    y_squared = torch.where(valid.unsqueeze(-1), (y * y).sum(-1, keepdim=True), math.inf)
-    squares = [(x * x).sum(-1, keepdim=True), y_squared, torch.ones_like(y_squared)]
-    return torch.cat([*squares, x, y, outer], dim=-1).transpose(-1, -2)
+    n_instances, _, n_points = x.shape
+    features = torch.empty((n_instances, 18, n_points), dtype=x.dtype, device=x.device)
+    features[:, 0] = (x * x).sum(-2)
+    features[:, 1] = torch.where(valid, (y * y).sum(-2), math.inf)
+    features[:, 2] = 1.0
+    features[:, 3:6] = x
+    features[:, 6:9] = y
+    features[:, 9:].view(n_instances, 3, 3, n_points).copy_(y.unsqueeze(2) * x.unsqueeze(1))
+    return features
 
 
 def _pose_coefficients(scale: Tensor, R: Tensor, t: Tensor) -> Tensor:
@@ -203,7 +207,9 @@ def ransac_umeyama(
     the winner's inliers.
 
     Hypotheses are scored in float32 on centred coordinates (residuals stay accurate to about
-    1e-7 of the object size); the refit runs in the input dtype (at least float32).
+    1e-7 of the object size; with TF32 matrix products enabled on a GPU, to about 1e-3 near the
+    threshold); the refit runs in the input dtype (at least float32). Iterations stop at chunk
+    boundaries, so ``iterations`` is a multiple of ``chunk_size`` (or ``max_iterations``).
 
     Args:
         src: model points (NOCS coordinates minus 0.5, or CAD points), shape (..., N, 3).
@@ -251,6 +257,7 @@ def ransac_umeyama(
     src_flat = torch.where(valid.unsqueeze(-1), src.reshape(-1, n_points, 3).to(dtype), zero)
     dst_flat = torch.where(valid.unsqueeze(-1), dst.reshape(-1, n_points, 3).to(dtype), zero)
     counts = valid.sum(-1)
+    diameters = None if diameter is None else _diameters(diameter, batch, dtype, src.device)
 
     with torch.no_grad():
         if legacy:
@@ -261,7 +268,7 @@ def ransac_umeyama(
             )
         else:
             result = _ransac(
-                src_flat, dst_flat, valid, counts, with_scale, threshold, diameter, batch,
+                src_flat, dst_flat, valid, counts, with_scale, threshold, diameters,
                 confidence, max_iterations, min_inlier_ratio, chunk_size, generator,
             )
     return RansacResult(
@@ -282,32 +289,36 @@ def _ransac(
     counts: Tensor,
     with_scale: bool,
     threshold: float,
-    diameter: float | Tensor | None,
-    batch: torch.Size,
+    diameters: Tensor | None,
     confidence: float,
     max_iterations: int,
     min_inlier_ratio: float,
     chunk_size: int,
     generator: torch.Generator | None,
 ) -> RansacResult:
-    """RANSAC on flattened inputs: src, dst (B, N, 3) zero at invalid points, valid (B, N)."""
+    """RANSAC on flattened inputs: src, dst (B, N, 3) zero at invalid points, valid (B, N),
+    diameters (B,) or None to estimate them."""
     n_instances, n_points = valid.shape
     device, dtype = src.device, src.dtype
-    weights = valid.to(dtype)
-    share = (weights / counts.clamp_min(1).unsqueeze(-1)).unsqueeze(-1)
-    src_centre, dst_centre = (share * src).sum(-2), (share * dst).sum(-2)
-    inlier_distance = threshold * _diameters(diameter, src, valid, src_centre, batch)
+    keep = valid.to(dtype).unsqueeze(-1)
+    share = (keep / counts.clamp_min(1)[:, None, None]).transpose(-1, -2)  # (B, 1, N)
+    src_centre, dst_centre = share @ src, share @ dst  # (B, 1, 3)
+    # Centring keeps the expanded float32 residuals accurate; invalid points stay at zero.
+    src_centred = (src - src_centre) * keep
+    dst_centred = (dst - dst_centre) * keep
+    src_centre, dst_centre = src_centre.squeeze(-2), dst_centre.squeeze(-2)
+    if diameters is None:
+        # SPD's estimate: twice the largest distance of a valid point from the valid centroid.
+        diameters = 2.0 * src_centred.norm(dim=-1).amax(-1)
 
-    # Centring keeps the expanded float32 residuals accurate.
     score = torch.float32
-    x = torch.where(valid.unsqueeze(-1), src - src_centre.unsqueeze(-2), 0.0).to(score)
-    y = torch.where(valid.unsqueeze(-1), dst - dst_centre.unsqueeze(-2), 0.0).to(score)
-    features = _point_features(x, y, valid)
-    limit = inlier_distance.to(score)
+    x, y = src_centred.to(score), dst_centred.to(score)
+    features = _point_features(x.transpose(-1, -2), y.transpose(-1, -2), valid)
+    limit = (threshold * diameters).to(score)
     # Valid points first, so that a position < counts is a valid point.
     order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
 
-    best_count = torch.full((n_instances,), -1, dtype=torch.long, device=device)
+    best_count = torch.full((n_instances,), -1, dtype=torch.int32, device=device)
     best_residual = torch.full((n_instances,), math.inf, dtype=score, device=device)
     best_scale = torch.full((n_instances,), math.nan, dtype=score, device=device)
     best_R = torch.full((n_instances, 3, 3), math.nan, dtype=score, device=device)
@@ -317,25 +328,33 @@ def _ransac(
     done = 0
     while True:
         active = torch.nonzero(needed > done).squeeze(-1)
-        if active.numel() == 0:
+        n_active = active.numel()
+        if n_active == 0:
             break
         hypotheses = min(
-            chunk_size, max_iterations - done, max(1, _MAX_CHUNK_ELEMENTS // (active.numel() * n_points))
+            chunk_size, max_iterations - done, max(1, _MAX_CHUNK_ELEMENTS // (n_active * n_points))
         )
         positions = _sample_positions(counts[active], hypotheses, generator)
-        index = torch.gather(order[active], 1, positions.reshape(active.numel(), -1))
+        index = torch.gather(order[active], 1, positions.reshape(n_active, -1))
         gather = index.unsqueeze(-1).expand(-1, -1, 3)
-        sample_src = torch.gather(x[active], 1, gather).reshape(active.numel(), hypotheses, SAMPLE_SIZE, 3)
-        sample_dst = torch.gather(y[active], 1, gather).reshape(active.numel(), hypotheses, SAMPLE_SIZE, 3)
-        scale, R, t, fitted = umeyama_with_validity(sample_src, sample_dst, with_scale=with_scale)
+        sample_shape = (n_active, hypotheses, SAMPLE_SIZE, 3)
+        sample_src = torch.gather(x[active], 1, gather).reshape(sample_shape)
+        sample_dst = torch.gather(y[active], 1, gather).reshape(sample_shape)
+        scale, R, t, fitted = umeyama_with_validity(
+            sample_src, sample_dst, with_scale=with_scale, check_finite=False
+        )
 
         # Most chunks run on every instance; skip the copy then.
-        active_features = features if active.numel() == n_instances else features[active]
+        active_features = features if n_active == n_instances else features[active]
         squared = _pose_coefficients(scale, R, t) @ active_features  # (A, H, N)
-        squared_limit = (limit[active].unsqueeze(-1) * scale) ** 2
-        inliers = squared < squared_limit.unsqueeze(-1)
-        count = torch.where(fitted, inliers.sum(-1), -1)
-        residual = torch.where(inliers, squared, 0.0).sum(-1)
+        squared_limit = (limit[active].unsqueeze(-1) * scale) ** 2  # (A, H)
+        bound = squared_limit.unsqueeze(-1)
+        count = (squared < bound).sum(-1, dtype=torch.int32)
+        # sum(min(r^2, l^2)) = inlier residuals + l^2 per other point (invalid points have
+        # r^2 = inf): two passes over the residuals where a masked sum needs three.
+        truncated = torch.minimum(squared, bound).sum(-1)
+        residual = truncated - (n_points - count) * squared_limit
+        count = torch.where(fitted, count, -1)
 
         top = count.amax(-1, keepdim=True)
         pick = torch.where(count == top, residual, math.inf).argmin(-1, keepdim=True)
@@ -366,7 +385,7 @@ def _ransac(
     squared = (_pose_coefficients(best_scale, best_R, best_t).unsqueeze(-2) @ features).squeeze(-2)
     inliers = (squared < ((limit * best_scale) ** 2).unsqueeze(-1)) & found.unsqueeze(-1)
     scale, R, t, refitted = umeyama_with_validity(
-        src - src_centre.unsqueeze(-2), dst - dst_centre.unsqueeze(-2), inliers.to(dtype), with_scale
+        src_centred, dst_centred, inliers.to(dtype), with_scale, check_finite=False
     )
     # Fall back to the winning hypothesis where the refit is degenerate.
     scale = torch.where(refitted, scale, best_scale.to(dtype))
@@ -374,7 +393,7 @@ def _ransac(
     t = torch.where(refitted[:, None], t, best_t.to(dtype))
     # Back from centred coordinates: dst = s R (src - cs) + t + cd.
     t = t + dst_centre - scale.unsqueeze(-1) * (R @ src_centre.unsqueeze(-1)).squeeze(-1)
-    inlier_ratio = inliers.sum(-1) / counts.clamp_min(1)
+    inlier_ratio = inliers.sum(-1, dtype=torch.int32) / counts.clamp_min(1)
     success = found & refitted & (inlier_ratio >= min_inlier_ratio)
     return RansacResult(
         scale=scale, R=R, t=t, inliers=inliers, success=success,

@@ -59,7 +59,8 @@ def _check_float_tensor(x: Tensor, name: str) -> None:
         raise ValueError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
     if not x.is_floating_point():
         raise ValueError(f"{name}: expected a floating-point tensor, got dtype {x.dtype}")
-    if not bool(torch.isfinite(x).all()):
+    # A finite sum proves every value finite; the element test runs only when it is not.
+    if not (bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())):
         raise ValueError(f"{name}: expected finite values, got NaN or inf")
 
 
