@@ -31,7 +31,7 @@ scene:
 randomization:
   light_count: [1, 3]
   light_kinds: [directional, point, spot]
-  light_intensity: [1.0, 3.5]      # illuminance at the scene (pyrender lux)
+  light_intensity: [1.5, 4.0]      # total illuminance at the scene (pyrender lux)
   light_elevation_deg: [25.0, 90.0]
   light_distance: [0.8, 2.5]
   light_color_jitter: 0.25

@@ -65,7 +65,6 @@ __all__ = [
     "read_models",
     "read_npz",
     "read_rgb",
-    "read_scene_arrays",
     "read_scene_meta",
     "remove_partial_scenes",
     "scene_dir",
@@ -154,7 +153,7 @@ def read_rgb(path: str | Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise SceneFormatError(f"{path}: not a readable image")
-    return np.ascontiguousarray(image[..., ::-1])
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def _write_png(path: Path, image: np.ndarray, compression: int) -> None:
@@ -346,36 +345,3 @@ def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabe
 def read_scene_meta(directory: str | Path) -> dict[str, Any]:
     """A scene's ``meta.json``."""
     return _read_json(Path(directory) / "meta.json")
-
-
-def read_scene_arrays(directory: str | Path, meta: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """A scene's label arrays, unpacked to images.
-
-    Returns:
-        ``depth`` (H, W) float32, ``depth_clean`` (H, W) float32 (equal to depth without noise),
-        ``mask`` (H, W) uint8, ``coords`` (H, W, 3) float32 (0 off the instances) and
-        ``amodal`` (N, H, W) bool.
-    """
-    path = Path(directory) / "labels.npz"
-    data = read_npz(path)
-    H, W = meta["image_size"]
-    try:
-        depth = data["depth"]
-        mask = data["mask"]
-        coords_fg = data["coords"]
-        amodal_bits = data["amodal"]
-    except KeyError as err:
-        raise SceneFormatError(f"{path}: missing array {err}") from None
-    foreground = mask > 0
-    if depth.shape != (H, W) or mask.shape != (H, W) or coords_fg.shape != (int(foreground.sum()), 3):
-        raise SceneFormatError(f"{path}: array shapes do not match the image size {H}x{W} and the mask")
-    coords = np.zeros((H, W, 3), dtype=np.float32)
-    coords[foreground] = coords_fg
-    amodal = np.unpackbits(amodal_bits, axis=-1, count=W).astype(bool)
-    return {
-        "depth": depth,
-        "depth_clean": data.get("depth_clean", depth),
-        "mask": mask,
-        "coords": coords,
-        "amodal": amodal,
-    }

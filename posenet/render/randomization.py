@@ -4,9 +4,10 @@ Every sampler takes a ``numpy.random.Generator``; the same generator state gives
 
 Convention:
     Lights are placed in the camera frame (OpenCV) around a scene ``target`` with an ``up``
-    direction (the table normal for tabletop scenes). ``intensity`` ranges are the illuminance
-    reaching the target (pyrender's lux): point and spot lights get ``intensity * distance**2``
-    candela, so every kind lights the scene about equally for the same value.
+    direction (the table normal for tabletop scenes). ``light_intensity`` is the total
+    illuminance reaching the target (pyrender's lux), shared evenly by the image's lights, so
+    that several lights do not wash the image out; point and spot lights get
+    ``illuminance * distance**2`` candela, so every kind lights the scene alike.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ class RandomizationConfig:
     Attributes:
         light_count: number of lights per image (integers, inclusive).
         light_kinds: kinds to draw from, uniformly.
-        light_intensity: illuminance at the scene target (see the module's convention).
+        light_intensity: total illuminance at the scene target (see the module's convention).
         light_elevation_deg: angle of the light above the plane orthogonal to ``up``.
         light_distance: distance of point and spot lights to the target, metres.
         light_color_jitter: each RGB channel of a light is drawn in [1 - jitter, 1].
@@ -79,7 +80,7 @@ class RandomizationConfig:
 
     light_count: tuple[int, int] = (1, 3)
     light_kinds: tuple[str, ...] = LIGHT_KINDS
-    light_intensity: tuple[float, float] = (1.0, 3.5)
+    light_intensity: tuple[float, float] = (1.5, 4.0)
     light_elevation_deg: tuple[float, float] = (25.0, 90.0)
     light_distance: tuple[float, float] = (0.8, 2.5)
     light_color_jitter: float = 0.25
@@ -298,10 +299,11 @@ def sample_lights(config: RandomizationConfig, rng: np.random.Generator, target:
     """
     target = np.asarray(target, dtype=np.float64)
     lights = []
-    for _ in range(int(rng.integers(config.light_count[0], config.light_count[1] + 1))):
+    count = int(rng.integers(config.light_count[0], config.light_count[1] + 1))
+    for _ in range(count):
         kind = config.light_kinds[int(rng.integers(len(config.light_kinds)))]
         toward_light = _hemisphere_direction(rng, up, config.light_elevation_deg)
-        illuminance = rng.uniform(*config.light_intensity)
+        illuminance = rng.uniform(*config.light_intensity) / count
         color = tuple(float(c) for c in 1.0 - rng.uniform(0, config.light_color_jitter, size=3))
         if kind == "directional":
             lights.append(Light(kind, color=color, intensity=illuminance, direction=-toward_light))

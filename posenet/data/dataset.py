@@ -1,0 +1,186 @@
+"""``SceneDataset``: a torch Dataset over generated scenes (native format) or BOP scenes.
+
+Items are dicts of numpy arrays and plain values::
+
+    rgb          (H, W, 3) uint8
+    depth        (H, W) float32 metres, 0 = no measurement
+    depth_clean  (H, W) float32, the label depth (equals depth without a sensor model)
+    mask         (H, W) int64 instance ids, 0 = background
+    coords       (H, W, 3) float32 object coordinates (object frame, metres), 0 off the instances
+    nocs         (H, W, 3) float32 NOCS coordinates in [0, 1]^3, 0 off the instances
+    amodal       (N, H, W) bool amodal masks, instance-id order
+    K            (3, 3) float64 OpenCV intrinsics
+    objects      list of dicts: instance_id, category, obj_id, name, R (3, 3), t (3,), scale,
+                 size (3,), center (3,), symmetry (a Symmetry), handle_visible, visib_fract,
+                 bbox_visib, bbox_obj (x, y, w, h)
+    scene_id     int (BOP: the BOP scene id, with im_id alongside)
+    split        "train" / "val" / "test"
+
+Convention:
+    ``nocs = (coords - center) / scale + 0.5`` per instance, with ``center`` the object's
+    bounding-box centre and ``scale`` its diagonal (DESIGN.md); the category-level pose is
+    ``x = scale * R (nocs - 0.5) + R center + t``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch.utils.data import Dataset
+
+from posenet.assets.model import ObjectModel
+from posenet.data.dataset_config import SPLIT_NAMES
+from posenet.data.scene_format import (
+    SceneFormatError,
+    read_dataset_info,
+    read_models,
+    read_npz,
+    read_rgb,
+    read_scene_meta,
+    scene_dir,
+)
+from posenet.geometry.symmetry import Symmetry
+
+__all__ = ["SceneDataset", "nocs_from_coords"]
+
+
+def _normalization(objects: list[dict[str, Any]], top: int) -> tuple[np.ndarray, np.ndarray]:
+    top = max([int(o["instance_id"]) for o in objects] + [int(top)])
+    centers = np.zeros((top + 1, 3))
+    scales = np.ones(top + 1)
+    for o in objects:
+        centers[o["instance_id"]] = o["center"]
+        scales[o["instance_id"]] = o["scale"]
+    return centers, scales
+
+
+def nocs_from_coords(coords: np.ndarray, mask: np.ndarray, objects: list[dict[str, Any]]) -> np.ndarray:
+    """NOCS image from an object-coordinate image through each instance's recorded normalisation.
+
+    Args:
+        coords: (H, W, 3) object coordinates, metres.
+        mask: (H, W) instance ids.
+        objects: dicts with ``instance_id``, ``center`` (3,) and ``scale``.
+
+    Returns:
+        (H, W, 3) float32 NOCS coordinates, 0 where ``mask == 0``.
+    """
+    fg = mask > 0
+    out = np.zeros(coords.shape, dtype=np.float32)
+    out[fg] = _nocs_points(coords[fg], mask[fg], objects)
+    return out
+
+
+def _nocs_points(points: np.ndarray, ids: np.ndarray, objects: list[dict[str, Any]]) -> np.ndarray:
+    centers, scales = _normalization(objects, ids.max(initial=0))
+    return (points - centers[ids]) / scales[ids, None] + 0.5
+
+
+def _check_split(split: str | None) -> str | None:
+    if split is not None and split not in SPLIT_NAMES:
+        raise ValueError(f"split: expected None or one of {list(SPLIT_NAMES)}, got {split!r}")
+    return split
+
+
+class SceneDataset(Dataset):
+    """Scenes of a dataset root, native (``dataset.json``) or BOP (``scene_gt.json`` files).
+
+    Args:
+        root: the dataset root. A native root holds ``dataset.json``; a BOP root holds scene
+            folders with ``scene_gt.json`` directly, in split folders (``train/``, ``val/``,
+            ``test/``), or is itself one scene folder.
+        split: ``None`` (all scenes) or ``"train"``, ``"val"``, ``"test"``.
+
+    Attributes:
+        root: the root.
+        layout: ``"native"`` or ``"bop"``.
+        split: the split asked for.
+        scene_ids: native layout: the scene index of each item.
+
+    Raises:
+        ValueError: a missing root, an unknown layout or split, or an incomplete dataset; file
+            errors name the path.
+    """
+
+    def __init__(self, root: str | Path, split: str | None = None) -> None:
+        self.root = Path(root)
+        self.split = _check_split(split)
+        if not self.root.is_dir():
+            raise ValueError(f"root: {str(self.root)!r} is not an existing directory")
+        self._models: dict[int, ObjectModel] | None = None
+        if (self.root / "dataset.json").is_file():
+            self.layout = "native"
+            info = read_dataset_info(self.root)
+            self.info = info
+            splits = info["splits"]["scenes"]
+            ids = [i for i in range(int(info["num_scenes"])) if split is None or splits[i] == split]
+            missing = [i for i in ids if not (scene_dir(self.root, i) / "meta.json").is_file()]
+            if missing:
+                raise ValueError(
+                    f"root: {str(self.root)!r} is incomplete: {len(missing)} of {len(ids)} scenes are missing "
+                    f"(first {missing[0]:06d}); run the generator again with the same config and seed to finish it"
+                )
+            self._items: list[Any] = ids
+            self.scene_ids: list[int] = ids
+        else:
+            from posenet.data.bop_format import BopScenes
+
+            self.layout = "bop"
+            self._bop = BopScenes(self.root, split)
+            self._items = list(range(len(self._bop)))
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    @property
+    def models(self) -> dict[int, ObjectModel]:
+        """obj_id -> ObjectModel, loaded once from the dataset's models folder."""
+        if self._models is None:
+            self._models = read_models(self.root / "models") if self.layout == "native" else self._bop.models
+        return self._models
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"index: {index} out of range for {len(self)} scenes")
+        if self.layout == "bop":
+            return self._bop.item(self._items[index])
+        scene = self._items[index]
+        directory = scene_dir(self.root, scene)
+        meta = read_scene_meta(directory)
+        H, W = meta["image_size"]
+        arrays = read_npz(directory / "labels.npz")
+        path = directory / "labels.npz"
+        try:
+            depth, mask8, coords_fg, amodal_bits = (arrays[k] for k in ("depth", "mask", "coords", "amodal"))
+        except KeyError as err:
+            raise SceneFormatError(f"{path}: missing array {err}") from None
+        fg = mask8 > 0
+        if depth.shape != (H, W) or mask8.shape != (H, W) or coords_fg.shape != (int(fg.sum()), 3):
+            raise SceneFormatError(f"{path}: array shapes do not match the image size {H}x{W} and the mask")
+        objects = [dict(o, R=np.asarray(o["R"]), t=np.asarray(o["t"]), size=np.asarray(o["size"]),
+                        center=np.asarray(o["center"]), symmetry=Symmetry.from_dict(o["symmetry"]))
+                   for o in meta["objects"]]
+        # Integer indices scatter twice as fast as the boolean mask.
+        pixels = np.flatnonzero(fg)
+        coords = np.zeros((H * W, 3), dtype=np.float32)
+        coords[pixels] = coords_fg
+        nocs = np.zeros((H * W, 3), dtype=np.float32)
+        nocs[pixels] = _nocs_points(coords_fg, mask8.reshape(-1)[pixels], objects)
+        rgb = read_rgb(directory / "rgb.png")
+        if rgb.shape != (H, W, 3):
+            raise SceneFormatError(f"{directory / 'rgb.png'}: expected a {H}x{W} image, got {rgb.shape[:2]}")
+        return {
+            "rgb": rgb,
+            "depth": depth,
+            "depth_clean": arrays.get("depth_clean", depth),
+            "mask": mask8.astype(np.int64),
+            "coords": coords.reshape(H, W, 3),
+            "nocs": nocs.reshape(H, W, 3),
+            "amodal": np.unpackbits(amodal_bits, axis=-1, count=W).view(bool),
+            "K": np.asarray(meta["K"], dtype=np.float64),
+            "objects": objects,
+            "scene_id": int(meta["scene_id"]),
+            "split": meta["split"],
+        }
