@@ -15,7 +15,8 @@ mug         revolved shell with rounded rim, swept handle toward -x ("D" to "C" 
 ==========  ==============================================================================
 
 Instance ``index`` of a category is generated from ``numpy.random.default_rng([category_id,
-index])``, so it is the same shape on every machine and in every process, with no global seed.
+index])``: no global seed and no hashing, so every process draws the same parameters (numpy's
+seeded streams are stable across platforms) and builds the same vertices.
 
 Convention:
     - Instances: ``NUM_INSTANCES`` per category, indices ``0 .. NUM_INSTANCES - 1``; indices up

@@ -136,8 +136,10 @@ def build(params: Mapping[str, float]) -> trimesh.Trimesh:
     ):
         turn = float(np.arccos(np.clip(incoming @ outgoing, -1.0, 1.0)))
         shortest = 1.15 * half_thickness * np.tan(0.5 * turn)
-        # Keep the stubs straight until they are clear of the body so the caps stay in the wall.
-        longest = max(min(0.49 * bar_length, reach - margin), shortest)
+        # Keep the stubs straight until they are clear of the body so the caps stay in the wall,
+        # and a straight middle on the bar: sections turn at the path's vertices, so two arcs
+        # meeting head to head would cross there.
+        longest = max(min(0.4 * bar_length, reach - margin), shortest)
         cuts.append(shortest + params["handle_roundness"] * (longest - shortest))
     cuts.append(0.0)
     path_2d = round_corners(corners, cuts, samples=8)

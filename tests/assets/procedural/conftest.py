@@ -65,6 +65,10 @@ def winding_numbers(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return np.arctan2(numerator, denominator).sum(axis=1) / (2.0 * np.pi)
 
 
-@pytest.fixture(params=sorted(CATEGORIES.values()))
+# Each category's tests share one xdist worker (make test runs --dist loadgroup), so its
+# instances are built once.
+@pytest.fixture(
+    params=[pytest.param(c, marks=pytest.mark.xdist_group(c)) for c in sorted(CATEGORIES.values())]
+)
 def category(request: pytest.FixtureRequest) -> str:
     return request.param

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from .conftest import RAY_TESTED, axis_ray_hits, instances
+
+pytestmark = pytest.mark.xdist_group("bottle")
 
 
 def _radius(points: np.ndarray) -> np.ndarray:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from .conftest import instance_parts, instances
+
+pytestmark = pytest.mark.xdist_group("camera")
 
 
 def _lens(parts):

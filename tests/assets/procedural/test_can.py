@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from .conftest import RAY_TESTED, axis_ray_hits, instances
+
+pytestmark = pytest.mark.xdist_group("can")
 
 
 def test_closed_cylinder_volume():

@@ -3,8 +3,21 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from .conftest import RAY_TESTED, axis_ray_hits, instance_parts, instances, winding_numbers
+from posenet.assets.procedural import build_mesh
+from posenet.assets.procedural.mug import PARAMETERS
+
+from .conftest import (
+    RAY_TESTED,
+    axis_ray_hits,
+    components,
+    instance_parts,
+    instances,
+    winding_numbers,
+)
+
+pytestmark = pytest.mark.xdist_group("mug")
 
 
 def _radius(points: np.ndarray) -> np.ndarray:
@@ -76,6 +89,25 @@ def test_handle_tube_does_not_fold():
         inside = winding_numbers(handle, centres - 1e-4 * normals)
         np.testing.assert_allclose(outside, 0.0, atol=1e-6, err_msg=model.name)
         np.testing.assert_allclose(inside, 1.0, atol=1e-6, err_msg=model.name)
+
+
+def test_handle_tube_does_not_fold_at_parameter_extremes():
+    space = PARAMETERS
+    rng = np.random.default_rng(6)
+    for roundness in (0.25, 1.0, 0.25, 1.0, 0.25, 1.0):
+        params = {n: (lo, hi)[rng.integers(2)] for n, (lo, hi) in space.ranges.items()}
+        # Short, thick handles are the hardest to sweep, at both ends of the roundness range.
+        params.update(
+            handle_top=0.7,
+            handle_bottom=0.4,
+            handle_half_thickness=0.0055,
+            handle_roundness=roundness,
+        )
+        _, handle = components(build_mesh("mug", params))
+        centres, normals = handle.triangles_center, handle.face_normals
+        np.testing.assert_allclose(
+            winding_numbers(handle, centres + 1e-4 * normals), 0.0, atol=1e-6
+        )
 
 
 def test_handle_shapes_vary():

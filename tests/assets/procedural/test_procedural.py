@@ -236,3 +236,27 @@ def test_symmetry_matches_geometry(category):
         assert distance.max() < 0.6e-3
     else:
         assert distance.max() > 5e-3
+
+
+def _parameter_box_corners(category: str, count: int) -> list[dict[str, float]]:
+    """All-low, all-high and ``count`` random corners of a family's parameter box."""
+    space = getattr(procedural, category).PARAMETERS
+    rng = np.random.default_rng(CATEGORY_IDS[category])
+    corners = [
+        {**{n: lo for n, (lo, _) in space.ranges.items()}, **dict.fromkeys(space.features, 0.0)},
+        {**{n: hi for n, (_, hi) in space.ranges.items()}, **dict.fromkeys(space.features, 1.0)},
+    ]
+    for _ in range(count):
+        corner = {n: (lo, hi)[rng.integers(2)] for n, (lo, hi) in space.ranges.items()}
+        corner.update({n: float(rng.integers(2)) for n in space.features})
+        corners.append(corner)
+    return corners
+
+
+def test_parameter_box_corners_build_valid_meshes(category):
+    # The extremes of every range, in any combination, still give a closed, clean mesh: the
+    # families' clipping rules hold beyond the sampled instances.
+    for params in _parameter_box_corners(category, 24):
+        mesh = build_mesh(category, params)
+        assert mesh.is_watertight and mesh.is_winding_consistent, params
+        assert mesh.area_faces.min() > 1e-10 and len(mesh.faces) <= 4000, params
