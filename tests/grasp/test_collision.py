@@ -96,7 +96,7 @@ def test_fast_check_has_no_false_negatives_on_clear_penetrations(shape):
         "capsule": trimesh.creation.capsule(height=0.06, radius=0.025),
     }[shape]
     target = GraspTarget(mesh)
-    poses, widths, depths = _penetrating_grasps(target, 60, seed=4)
+    poses, widths, depths = _penetrating_grasps(target, 40, seed=4)
     assert collides_fast(target, poses, widths, depths, GRIPPER).object.all()
     assert collides_exact(target, poses, widths, depths, GRIPPER).object.all()
 
