@@ -122,6 +122,11 @@ def read_triangle_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     Returns:
         one triangle mesh (scenes concatenated in their scene transforms), without unused
         vertices.
+
+    Raises:
+        MissingMeshFileError: the file does not exist.
+        MeshFileError: the file is unreadable or corrupt, of another format, without triangles,
+            with non-finite vertices, or all its vertices coincide.
     """
     path = Path(path)
     if not path.exists():
@@ -175,6 +180,10 @@ def load_mesh(
     Returns:
         the model, its frame the file's frame scaled to metres, split ``"all"``, with
         ``params = {"source": path, "unit": metres per file unit}``.
+
+    Raises:
+        MeshFileError: see :func:`read_triangle_mesh`.
+        ValueError: an unknown unit or category, or a symmetry that is not a Symmetry.
     """
     scale = metres_per_unit(unit)
     if category is not None:
@@ -222,6 +231,12 @@ def load_mesh_folder(
     Returns:
         the models sorted by file name. Their ids are the numbers of the names when all names
         are BOP-like (``obj_000001``), else 1..N in that order.
+
+    Raises:
+        MissingMeshFileError: the folder does not exist.
+        MeshFileError: it holds no mesh file, two files give the same name, or a file cannot be
+            used (see :func:`read_triangle_mesh`).
+        ValueError: ``symmetries`` names a model that is not in the folder.
     """
     folder = _check_folder(folder)
     files = sorted(
@@ -340,6 +355,11 @@ def load_bop_models(models_dir: str | os.PathLike) -> list[ObjectModel]:
         ``diameter`` (computed from the vertices when absent); the bounding box is always the
         mesh's and must agree with a stated ``size_x/y/z``. Without models_info.json, every
         ``obj_XXXXXX.ply`` is loaded with computed info; a mesh without an entry likewise.
+
+    Raises:
+        MissingMeshFileError: the folder, or a mesh listed in models_info.json, does not exist.
+        MeshFileError: no models, a corrupt or inconsistent models_info.json, or an unusable
+            mesh.
     """
     folder = _check_folder(models_dir)
     info_path = folder / BOP_INFO_FILE
