@@ -208,8 +208,9 @@ def ransac_umeyama(
 
     Hypotheses are scored in float32 on centred coordinates (residuals stay accurate to about
     1e-7 of the object size; with TF32 matrix products enabled on a GPU, to about 1e-3 near the
-    threshold); the refit runs in the input dtype (at least float32). Iterations stop at chunk
-    boundaries, so ``iterations`` is a multiple of ``chunk_size`` (or ``max_iterations``).
+    threshold); the refit runs in the input dtype (at least float32). Instances stop at chunk
+    boundaries: ``iterations`` is a multiple of ``chunk_size`` unless ``max_iterations``, or a
+    memory cap for very large N, shortens the last chunk.
 
     Args:
         src: model points (NOCS coordinates minus 0.5, or CAD points), shape (..., N, 3).

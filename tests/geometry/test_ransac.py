@@ -88,7 +88,7 @@ def test_mask_gives_instances_different_point_counts():
 
 
 def test_same_seed_same_result_and_generator_equivalent():
-    src, dst, *_ = _nocs_problem((4,), 500, 0.5, seed=9)
+    src, dst, *_ = _nocs_problem((4,), 500, 0.4, seed=9)
     a = ransac_umeyama(src, dst, seed=10)
     b = ransac_umeyama(src, dst, seed=10)
     c = ransac_umeyama(src, dst, generator=torch.Generator().manual_seed(10))

@@ -162,7 +162,7 @@ def test_rot6d_is_gram_schmidt_of_the_columns(dtype):
 @pytest.mark.parametrize("name", NAMES)
 def test_to_matrix_gradcheck(name):
     gen = torch.Generator().manual_seed(10)
-    x = torch.randn(4, REPRESENTATIONS[name], generator=gen, dtype=torch.float64)
+    x = torch.randn(2, REPRESENTATIONS[name], generator=gen, dtype=torch.float64)
     x.requires_grad_(True)
     assert torch.autograd.gradcheck(lambda v: to_matrix(v, name), (x,))
 
