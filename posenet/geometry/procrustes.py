@@ -183,8 +183,9 @@ def umeyama(
     """The least-squares similarity (or rigid) transform mapping ``src`` onto ``dst``.
 
     Minimises ``sum_i w_i ||dst_i - (scale * R @ src_i + t)||^2`` in closed form (Umeyama
-    1991): weighted centroids, the SVD of the weighted cross-covariance with the determinant
-    correction (so ``R`` is never a reflection), and the scale from the singular values.
+    1991): weighted centroids, the rotation nearest to the weighted cross-covariance with the
+    determinant correction (so ``R`` is never a reflection; ``roma.special_procrustes``, the SVD
+    solution computed in closed form), and the scale from the corrected singular values.
     Batched over any leading dimensions; differentiable, with a backward pass that stays finite
     when singular values coincide (``roma.special_procrustes``).
 
