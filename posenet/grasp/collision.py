@@ -38,7 +38,9 @@ __all__ = [
     "points_between_fingers",
 ]
 
-_CHUNK = 128
+# Grasps per chunk of the fast check: as many as keep (points x grasps) near 2 million, so that
+# few large tensor operations run (each one synchronises torch's threads) in bounded memory.
+_CHUNK_ELEMENTS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -178,8 +180,9 @@ def _point_tests(
     offsets = torch.einsum("gk,gkj->gj", torch.as_tensor(poses[:, :3, 3], dtype=torch.float32), rotations)
     hit = torch.zeros(poses.shape[0], dtype=torch.bool)
     between = torch.zeros(poses.shape[0], dtype=torch.int64)
-    for start in range(0, poses.shape[0], _CHUNK):
-        g = slice(start, min(start + _CHUNK, poses.shape[0]))
+    chunk = int(np.clip(_CHUNK_ELEMENTS // max(len(points), 1), 16, 1024))
+    for start in range(0, poses.shape[0], chunk):
+        g = slice(start, min(start + chunk, poses.shape[0]))
         count = g.stop - g.start
 
         def row(values: Tensor) -> Tensor:
