@@ -43,7 +43,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--candidates", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: leave torch's default)")
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch threads (0: leave torch's default)"
+    )
     args = parser.parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -56,13 +58,24 @@ def main() -> None:
             grasps = synthesize_grasps(target, args.candidates, mode=mode, seed=0)
             cpu = time.process_time()
             seconds = time_call(
-                lambda: synthesize_grasps(target, args.candidates, mode=mode, seed=0), repeats=args.repeats
+                lambda: synthesize_grasps(target, args.candidates, mode=mode, seed=0),
+                repeats=args.repeats,
             )
             cpu = (time.process_time() - cpu) / (args.repeats + 1)
             success = grasps.success([0.4, 1.2]).mean(axis=0)
             rows.append(
-                [name, len(mesh.faces), len(target.points), mode, len(grasps), seconds, cpu, len(grasps) / seconds,
-                 float(success[0]), float(success[1])]
+                [
+                    name,
+                    len(mesh.faces),
+                    len(target.points),
+                    mode,
+                    len(grasps),
+                    seconds,
+                    cpu,
+                    len(grasps) / seconds,
+                    float(success[0]),
+                    float(success[1]),
+                ]
             )
         grasps = synthesize_grasps(target, args.candidates, seed=0, plane=None)
         arrays = (target, grasps.poses, grasps.widths, grasps.depths, grasps.gripper)
@@ -73,17 +86,35 @@ def main() -> None:
 
     write_report(
         "grasp_synthesis",
-        ["mesh", "faces", "dense points", "mode", "candidates", "wall s", "cpu s", "candidates/s", "success@0.4",
-         "success@1.2"],
+        [
+            "mesh",
+            "faces",
+            "dense points",
+            "mode",
+            "candidates",
+            "wall s",
+            "cpu s",
+            "candidates/s",
+            "success@0.4",
+            "success@1.2",
+        ],
         rows,
-        settings={"candidates": args.candidates, "repeats": args.repeats, "torch_threads": torch.get_num_threads(),
-                  "load_average": os.getloadavg()},
+        settings={
+            "candidates": args.candidates,
+            "repeats": args.repeats,
+            "torch_threads": torch.get_num_threads(),
+            "load_average": os.getloadavg(),
+        },
     )
     write_report(
         "grasp_collision_checks",
         ["mesh", "grasps", "fast s", "exact s", "agreement"],
         check_rows,
-        settings={"repeats": args.repeats, "torch_threads": torch.get_num_threads(), "load_average": os.getloadavg()},
+        settings={
+            "repeats": args.repeats,
+            "torch_threads": torch.get_num_threads(),
+            "load_average": os.getloadavg(),
+        },
     )
 
 

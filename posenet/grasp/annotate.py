@@ -25,7 +25,6 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -94,7 +93,9 @@ def _parse(argv: Sequence[str]) -> AnnotateConfig:
         if key not in valid:
             raise ValueError(f"arguments: unknown key {key!r}; valid keys are {valid}")
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(AnnotateConfig), OmegaConf.from_dotlist(list(argv)))
+        merged = OmegaConf.merge(
+            OmegaConf.structured(AnnotateConfig), OmegaConf.from_dotlist(list(argv))
+        )
     except OmegaConfBaseException as error:
         raise ValueError(f"arguments: {error}") from error
     config = AnnotateConfig(**OmegaConf.to_container(merged))
@@ -116,7 +117,11 @@ def load_models(config: AnnotateConfig) -> list[ObjectModel]:
     if config.source == "procedural":
         from posenet.assets.procedural import category_models
 
-        return [m for category in config.categories for m in category_models(category, config.split, config.count)]
+        return [
+            m
+            for category in config.categories
+            for m in category_models(category, config.split, config.count)
+        ]
     from posenet.assets.mesh_import import load_bop_models, load_mesh_folder
 
     if config.source == "mesh_dir":
@@ -170,7 +175,9 @@ def annotate_models(
     out.mkdir(parents=True, exist_ok=True)
     entries = {}
     for model in tqdm(models, desc="grasps", unit="model", disable=not progress):
-        model_seed = int(np.random.SeedSequence([int(seed), int(model.obj_id)]).generate_state(1)[0])
+        model_seed = int(
+            np.random.SeedSequence([int(seed), int(model.obj_id)]).generate_state(1)[0]
+        )
         grasps = synthesize_grasps(
             model,
             num_candidates,
@@ -188,7 +195,9 @@ def annotate_models(
             "category": model.category,
             "file": file_name,
             "count": len(grasps),
-            "success_rate": grasps.success(FRICTION_GRID).mean(axis=0).tolist() if len(grasps) else [0.0] * len(FRICTION_GRID),
+            "success_rate": grasps.success(FRICTION_GRID).mean(axis=0).tolist()
+            if len(grasps)
+            else [0.0] * len(FRICTION_GRID),
         }
     index = {
         "format": FORMAT_VERSION,

@@ -143,12 +143,16 @@ def _check_grasp_arrays(poses, widths, depths) -> tuple[np.ndarray, np.ndarray, 
     return poses, widths, depths
 
 
-def _bounds(gripper: ParallelJawGripper, widths: np.ndarray, depths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _bounds(
+    gripper: ParallelJawGripper, widths: np.ndarray, depths: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     lower, upper = gripper.box_bounds(torch.as_tensor(widths), torch.as_tensor(depths))
     return lower.numpy(), upper.numpy()
 
 
-def _plane_collisions(poses: np.ndarray, lower: np.ndarray, upper: np.ndarray, plane: SupportPlane | None) -> np.ndarray:
+def _plane_collisions(
+    poses: np.ndarray, lower: np.ndarray, upper: np.ndarray, plane: SupportPlane | None
+) -> np.ndarray:
     if plane is None:
         return np.zeros(poses.shape[0], bool)
     corners = box_corners(lower, upper).reshape(poses.shape[0], -1, 3)
@@ -177,7 +181,9 @@ def _point_tests(
     region_x0, region_x1, region_z = lower[:, 0, 0], upper[:, 0, 0], upper[:, 0, 2]
     points = torch.as_tensor(target.points, dtype=torch.float32)
     rotations = torch.as_tensor(poses[:, :3, :3], dtype=torch.float32)
-    offsets = torch.einsum("gk,gkj->gj", torch.as_tensor(poses[:, :3, 3], dtype=torch.float32), rotations)
+    offsets = torch.einsum(
+        "gk,gkj->gj", torch.as_tensor(poses[:, :3, 3], dtype=torch.float32), rotations
+    )
     hit = torch.zeros(poses.shape[0], dtype=torch.bool)
     between = torch.zeros(poses.shape[0], dtype=torch.int64)
     chunk = int(np.clip(_CHUNK_ELEMENTS // max(len(points), 1), 16, 1024))
@@ -189,10 +195,14 @@ def _point_tests(
             return values[g].to(torch.float32)
 
         # R^T (p - t) for every point and grasp of the chunk as one matrix product: (P, C, 3).
-        local = (points @ rotations[g].permute(1, 0, 2).reshape(3, 3 * count)).reshape(-1, count, 3) - offsets[g]
+        local = (points @ rotations[g].permute(1, 0, 2).reshape(3, 3 * count)).reshape(
+            -1, count, 3
+        ) - offsets[g]
         x, y, z = local.unbind(-1)
         ay, az = y.abs(), z.abs()
-        in_region = (x > row(region_x0)) & (x < row(region_x1)) & (az < row(region_z)) & (ay < row(inner_y))
+        in_region = (
+            (x > row(region_x0)) & (x < row(region_x1)) & (az < row(region_z)) & (ay < row(inner_y))
+        )
         between[g] = in_region.sum(0)
         finger = (x > row(finger_x0)) & (x < row(finger_x1)) & (az < row(finger_z))
         finger &= (ay > row(inner_y) - margin) & (ay < row(outer_y))
@@ -230,8 +240,12 @@ def collides_fast(
     hit_object, between = _point_tests(target, poses, widths, depths, gripper, margin)
     lower, upper = _bounds(gripper, widths, depths)
     # A box whose interior holds no sample point may still lie inside the solid.
-    centers = np.einsum("gij,gkj->gki", poses[:, :3, :3], 0.5 * (lower + upper)) + poses[:, None, :3, 3]
-    hit_object |= _inside_by_nearest_normal(target, centers.reshape(-1, 3)).reshape(-1, 3).any(axis=1)
+    centers = (
+        np.einsum("gij,gkj->gki", poses[:, :3, :3], 0.5 * (lower + upper)) + poses[:, None, :3, 3]
+    )
+    hit_object |= (
+        _inside_by_nearest_normal(target, centers.reshape(-1, 3)).reshape(-1, 3).any(axis=1)
+    )
     plane_hit = _plane_collisions(poses, lower - margin, upper + margin, plane)
     return GripperCollisions(object=hit_object, plane=plane_hit, points_between=between)
 
@@ -242,7 +256,11 @@ def _inside_by_nearest_normal(target: GraspTarget, queries: np.ndarray) -> np.nd
 
 
 def points_between_fingers(
-    target: GraspTarget, poses: np.ndarray, widths: np.ndarray, depths: np.ndarray, gripper: ParallelJawGripper
+    target: GraspTarget,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    depths: np.ndarray,
+    gripper: ParallelJawGripper,
 ) -> np.ndarray:
     """Number of the target's dense surface points in each grasp's closing region.
 
@@ -256,7 +274,7 @@ def points_between_fingers(
     Returns:
         counts, (G,) int64. GraspNet-1Billion counts a grasp with fewer than 10 object points
         between the fingers as empty; the count depends on the sample's density
-        (``GraspTarget``'s ``point_spacing``).
+        (``GraspTarget.point_spacing``).
     """
     poses, widths, depths = _check_grasp_arrays(poses, widths, depths)
     return _point_tests(target, poses, widths, depths, gripper, 0.0)[1]
@@ -299,7 +317,9 @@ def collides_exact(
         frame = np.eye(4)
         frame[:3, :3] = _frame_with_z(normal)
         frame[:3, 3] = anchor
-        plane_manager.add_object("plane", trimesh.creation.box(extents=(side, side, thickness)), frame)
+        plane_manager.add_object(
+            "plane", trimesh.creation.box(extents=(side, side, thickness)), frame
+        )
     boxes: dict[tuple[float, ...], trimesh.Trimesh] = {}
     hit_object = np.zeros(poses.shape[0], bool)
     hit_plane = np.zeros(poses.shape[0], bool)
@@ -316,7 +336,10 @@ def collides_exact(
             if plane_manager is not None and not hit_plane[g]:
                 hit_plane[g] = plane_manager.in_collision_single(boxes[extents], transform)
     if target.watertight:
-        centers = np.einsum("gij,gkj->gki", poses[:, :3, :3], offsets[:, :, :3, 3]) + poses[:, None, :3, 3]
+        centers = (
+            np.einsum("gij,gkj->gki", poses[:, :3, :3], offsets[:, :, :3, 3])
+            + poses[:, None, :3, 3]
+        )
         hit_object |= target.raycaster.contains(centers.reshape(-1, 3)).reshape(-1, 3).any(axis=1)
     return GripperCollisions(object=hit_object, plane=hit_plane)
 

@@ -64,7 +64,9 @@ def finger_contacts(target: GraspTarget, poses: np.ndarray, widths: np.ndarray) 
     normals[hit] = target.raycaster.face_normals[face[hit]]
     entering = np.zeros(2 * count, bool)
     entering[hit] = np.sum(normals[hit] * directions[hit], axis=1) < 0
-    points = np.where(hit[:, None], origins + np.where(hit, distance, 0.0)[:, None] * directions, np.nan)
+    points = np.where(
+        hit[:, None], origins + np.where(hit, distance, 0.0)[:, None] * directions, np.nan
+    )
     left, right = slice(0, count), slice(count, 2 * count)
     found = entering[left] & entering[right]
     # Positions along the closing axis: the left contact must come before the right one.

@@ -20,11 +20,15 @@ from posenet.grasp.gripper import ParallelJawGripper, box_corners
 __all__ = ["draw_grasps", "gripper_wireframes"]
 
 # The 12 edges of a box, as pairs of box_corners indices differing in one bit.
-_EDGES = np.array([(a, a | bit) for bit in (1, 2, 4) for a in range(8) if not a & bit], dtype=np.int64)
+_EDGES = np.array(
+    [(a, a | bit) for bit in (1, 2, 4) for a in range(8) if not a & bit], dtype=np.int64
+)
 _SUBPIXEL_BITS = 4
 
 
-def gripper_wireframes(grasps: Grasps, gripper: ParallelJawGripper | str | dict | None = None) -> np.ndarray:
+def gripper_wireframes(
+    grasps: Grasps, gripper: ParallelJawGripper | str | dict | None = None
+) -> np.ndarray:
     """End points of the gripper boxes' edges in the grasps' frame.
 
     Args:
@@ -35,10 +39,15 @@ def gripper_wireframes(grasps: Grasps, gripper: ParallelJawGripper | str | dict 
         segments of shape (G, 36, 2, 3): 3 boxes x 12 edges, two end points each.
     """
     gripper = ParallelJawGripper.from_config(gripper if gripper is not None else grasps.gripper)
-    lower, upper = gripper.box_bounds(torch.as_tensor(grasps.widths), torch.as_tensor(grasps.depths))
+    lower, upper = gripper.box_bounds(
+        torch.as_tensor(grasps.widths), torch.as_tensor(grasps.depths)
+    )
     lower, upper = lower.numpy(), upper.numpy()
     corners = box_corners(lower, upper)  # (G, 3, 8, 3)
-    world = np.einsum("gij,gbkj->gbki", grasps.poses[:, :3, :3], corners) + grasps.poses[:, None, None, :3, 3]
+    world = (
+        np.einsum("gij,gbkj->gbki", grasps.poses[:, :3, :3], corners)
+        + grasps.poses[:, None, None, :3, 3]
+    )
     return world[:, :, _EDGES].reshape(len(grasps), -1, 2, 3)
 
 
@@ -65,10 +74,15 @@ def draw_grasps(
     """
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"image: expected an (H, W, 3) uint8 array, got shape {image.shape} and dtype {image.dtype}")
+        raise ValueError(
+            f"image: expected an (H, W, 3) uint8 array, got shape {image.shape} "
+            f"and dtype {image.dtype}"
+        )
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"K: expected finite (3, 3) intrinsics with positive focal lengths, got {K.tolist()}")
+        raise ValueError(
+            f"K: expected finite (3, 3) intrinsics with positive focal lengths, got {K.tolist()}"
+        )
     if not isinstance(grasps_cam, Grasps):
         raise ValueError(f"grasps_cam: expected a Grasps, got {type(grasps_cam).__name__}")
     if isinstance(thickness, bool) or not isinstance(thickness, int) or thickness < 1:
@@ -77,7 +91,10 @@ def draw_grasps(
     if palette.shape == (3,):
         palette = np.broadcast_to(palette, (len(grasps_cam), 3))
     if palette.shape != (len(grasps_cam), 3) or np.any(palette < 0) or np.any(palette > 255):
-        raise ValueError(f"colors: expected (3,) or ({len(grasps_cam)}, 3) values in [0, 255], got shape {palette.shape}")
+        raise ValueError(
+            f"colors: expected (3,) or ({len(grasps_cam)}, 3) values in [0, 255], "
+            f"got shape {palette.shape}"
+        )
     canvas = image.copy()
     if len(grasps_cam) == 0:
         return canvas
@@ -93,5 +110,13 @@ def draw_grasps(
         fixed = np.round(np.clip(uv, -1e6, 1e6) * scale).astype(np.int64)
         color = tuple(float(c) for c in palette[g])
         for start, end in fixed:
-            cv2.line(canvas, tuple(int(v) for v in start), tuple(int(v) for v in end), color, thickness, cv2.LINE_AA, _SUBPIXEL_BITS)
+            cv2.line(
+                canvas,
+                tuple(int(v) for v in start),
+                tuple(int(v) for v in end),
+                color,
+                thickness,
+                cv2.LINE_AA,
+                _SUBPIXEL_BITS,
+            )
     return canvas

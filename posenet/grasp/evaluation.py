@@ -73,7 +73,14 @@ def relabel_executed_grasps(
     to_object = np.linalg.inv(T_true)
     grasps_obj = grasps_cam.transformed(to_object)
     plane_obj = None if plane is None else plane.transformed(to_object)
-    return label_grasps(model, grasps_obj, gripper, plane=plane_obj, collision=collision, empty_threshold=empty_threshold)
+    return label_grasps(
+        model,
+        grasps_obj,
+        gripper,
+        plane=plane_obj,
+        collision=collision,
+        empty_threshold=empty_threshold,
+    )
 
 
 def executed_grasp_success(
@@ -100,7 +107,9 @@ def executed_grasp_success(
     Returns:
         (G, M) bool.
     """
-    relabelled = relabel_executed_grasps(model, grasps_cam, T_true, plane=plane, gripper=gripper, collision=collision)
+    relabelled = relabel_executed_grasps(
+        model, grasps_cam, T_true, plane=plane, gripper=gripper, collision=collision
+    )
     return relabelled.success(mu_grid)
 
 
@@ -131,7 +140,13 @@ def grasp_success(
     """
     T_est = check_rigid_transform(T_est, "T_est")
     return executed_grasp_success(
-        model, grasps_obj.transformed(T_est), T_true, mu_grid=mu_grid, plane=plane, gripper=gripper, collision=collision
+        model,
+        grasps_obj.transformed(T_est),
+        T_true,
+        mu_grid=mu_grid,
+        plane=plane,
+        gripper=gripper,
+        collision=collision,
     )
 
 
@@ -180,7 +195,8 @@ def grasp_nms(
     poses, scores = _check_poses_scores(poses, scores)
     if not (translation_threshold >= 0 and rotation_threshold >= 0):
         raise ValueError(
-            f"translation_threshold, rotation_threshold: expected >= 0, got {translation_threshold}, {rotation_threshold}"
+            "translation_threshold, rotation_threshold: expected >= 0, "
+            f"got {translation_threshold}, {rotation_threshold}"
         )
     order = np.argsort(-scores, kind="stable")
     alive = np.ones(len(order), bool)
@@ -287,7 +303,9 @@ def graspnet_ap(success_ranked: np.ndarray, k_max: int = 50) -> tuple[np.ndarray
     return ap_mu, float(ap_mu.mean())
 
 
-def percent_cleared(scene_ids: np.ndarray, any_success: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def percent_cleared(
+    scene_ids: np.ndarray, any_success: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """A "percent cleared" proxy: per scene, the share of objects with a successful grasp.
 
     Args:
@@ -300,7 +318,10 @@ def percent_cleared(scene_ids: np.ndarray, any_success: np.ndarray) -> tuple[np.
     scene_ids = np.asarray(scene_ids)
     any_success = np.asarray(any_success)
     if scene_ids.ndim != 1 or any_success.shape != scene_ids.shape:
-        raise ValueError(f"scene_ids, any_success: expected equal shapes (N,), got {scene_ids.shape}, {any_success.shape}")
+        raise ValueError(
+            "scene_ids, any_success: expected equal shapes (N,), "
+            f"got {scene_ids.shape}, {any_success.shape}"
+        )
     if any_success.dtype != bool:
         raise ValueError(f"any_success: expected a bool array, got dtype {any_success.dtype}")
     if scene_ids.size == 0:
@@ -329,18 +350,29 @@ def success_rate_by_error(
     values = np.asarray(success, dtype=np.float64)
     edges = np.asarray(bin_edges, dtype=np.float64)
     if errors.ndim != 1 or values.shape[:1] != errors.shape or values.ndim > 2:
-        raise ValueError(f"errors, success: expected shapes (N,) and (N,) or (N, M), got {errors.shape}, {values.shape}")
+        raise ValueError(
+            "errors, success: expected shapes (N,) and (N,) or (N, M), "
+            f"got {errors.shape}, {values.shape}"
+        )
     if not np.all(np.isfinite(errors)):
         raise ValueError("errors: contains NaN or infinite values")
     if edges.ndim != 1 or edges.size < 2 or not np.all(np.diff(edges) > 0):
-        raise ValueError(f"bin_edges: expected at least two strictly increasing edges, got {edges.tolist()}")
+        raise ValueError(
+            f"bin_edges: expected at least two strictly increasing edges, got {edges.tolist()}"
+        )
     index = np.searchsorted(edges, errors, side="right") - 1
     index[errors == edges[-1]] = edges.size - 2
     inside = (index >= 0) & (index < edges.size - 1)
     bins = edges.size - 1
     counts = np.bincount(index[inside], minlength=bins)
     flat = values.reshape(values.shape[0], -1)[inside]
-    sums = np.stack([np.bincount(index[inside], weights=flat[:, m], minlength=bins) for m in range(flat.shape[1])], axis=1)
+    sums = np.stack(
+        [
+            np.bincount(index[inside], weights=flat[:, m], minlength=bins)
+            for m in range(flat.shape[1])
+        ],
+        axis=1,
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         rates = np.where(counts[:, None] > 0, sums / counts[:, None], np.nan)
     return (rates[:, 0] if values.ndim == 1 else rates), counts

@@ -55,7 +55,9 @@ def grasp_frames(centers: np.ndarray, approach: np.ndarray, closing: np.ndarray)
     Raises:
         ValueError: on wrong shapes, non-finite values, or an approach parallel to the closing axis.
     """
-    centers, approach, closing = (np.asarray(a, dtype=np.float64) for a in (centers, approach, closing))
+    centers, approach, closing = (
+        np.asarray(a, dtype=np.float64) for a in (centers, approach, closing)
+    )
     for name, a in (("centers", centers), ("approach", approach), ("closing", closing)):
         if a.shape[-1:] != (3,):
             raise ValueError(f"{name}: expected shape (..., 3), got {a.shape}")
@@ -68,7 +70,9 @@ def grasp_frames(centers: np.ndarray, approach: np.ndarray, closing: np.ndarray)
     x = approach - np.sum(approach * y, axis=-1, keepdims=True) * y
     x_norm = np.linalg.norm(x, axis=-1, keepdims=True)
     if np.any(x_norm < 1e-9 * np.maximum(np.linalg.norm(approach, axis=-1, keepdims=True), 1e-300)):
-        raise ValueError("approach: expected directions not parallel to closing, got a parallel pair")
+        raise ValueError(
+            "approach: expected directions not parallel to closing, got a parallel pair"
+        )
     x = x / x_norm
     z = np.cross(x, y)
     batch = np.broadcast_shapes(centers.shape[:-1], x.shape[:-1])
@@ -82,7 +86,7 @@ def grasp_frames(centers: np.ndarray, approach: np.ndarray, closing: np.ndarray)
 
 
 def check_rigid_transform(T: np.ndarray, name: str) -> np.ndarray:
-    """``T`` as a float64 (4, 4) array; ValueError naming ``name`` unless it is a rigid transform."""
+    """``T`` as a float64 (4, 4) array; a ValueError naming ``name`` unless it is rigid."""
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4):
         raise ValueError(f"{name}: expected a 4x4 transform, got shape {T.shape}")
@@ -147,7 +151,9 @@ class Grasps:
         present = [getattr(self, name) is not None for name in _LABELS]
         if any(present) and not all(present):
             missing = [name for name, p in zip(_LABELS, present) if not p]
-            raise ValueError(f"labels: either all of {list(_LABELS)} or none are given; missing {missing}")
+            raise ValueError(
+                f"labels: either all of {list(_LABELS)} or none are given; missing {missing}"
+            )
         if all(present):
             self.mu_min = self._vector(self.mu_min, "mu_min", count, np.float64)
             if np.any(np.isnan(self.mu_min)) or np.any(self.mu_min < 0):
@@ -160,7 +166,9 @@ class Grasps:
                     raise ValueError(f"{name}: expected shape ({count}, 2, 3), got {a.shape}")
                 setattr(self, name, a)
         if self.gripper is not None and not isinstance(self.gripper, ParallelJawGripper):
-            raise ValueError(f"gripper: expected a ParallelJawGripper or None, got {type(self.gripper).__name__}")
+            raise ValueError(
+                f"gripper: expected a ParallelJawGripper or None, got {type(self.gripper).__name__}"
+            )
 
     @staticmethod
     def _vector(a, name: str, count: int, dtype) -> np.ndarray:
@@ -195,7 +203,9 @@ class Grasps:
 
     def _require_labels(self) -> None:
         if not self.labelled:
-            raise ValueError("grasps: these grasps carry no labels; label them first (posenet.grasp.labelling)")
+            raise ValueError(
+                "grasps: these grasps carry no labels; label them first (posenet.grasp.labelling)"
+            )
 
     @property
     def collision(self) -> np.ndarray:
@@ -209,7 +219,9 @@ class Grasps:
         self._require_labels()
         return graspnet_score(self.mu_min)
 
-    def success(self, mu_grid: Sequence[float] = FRICTION_GRID, use_plane: bool = True) -> np.ndarray:
+    def success(
+        self, mu_grid: Sequence[float] = FRICTION_GRID, use_plane: bool = True
+    ) -> np.ndarray:
         """Whether each grasp holds at each friction: in force closure, collision-free, not empty.
 
         Args:
@@ -222,7 +234,9 @@ class Grasps:
         self._require_labels()
         mu = np.asarray(mu_grid, dtype=np.float64).reshape(-1)
         if mu.size == 0 or np.any(~np.isfinite(mu)) or np.any(mu <= 0):
-            raise ValueError(f"mu_grid: expected positive finite friction coefficients, got {mu.tolist()}")
+            raise ValueError(
+                f"mu_grid: expected positive finite friction coefficients, got {mu.tolist()}"
+            )
         blocked = self.collision_object | self.empty
         if use_plane:
             blocked = blocked | self.collision_plane
@@ -233,7 +247,9 @@ class Grasps:
         if isinstance(index, (int, np.integer)):
             index = [int(index)]
         if isinstance(index, np.ndarray) and index.dtype == bool and index.shape != (len(self),):
-            raise ValueError(f"index: expected a boolean mask of shape ({len(self)},), got {index.shape}")
+            raise ValueError(
+                f"index: expected a boolean mask of shape ({len(self)},), got {index.shape}"
+            )
         values = {name: getattr(self, name) for name in ("poses", "widths", "depths") + _LABELS}
         return Grasps(
             **{name: (None if v is None else v[index]) for name, v in values.items()},
@@ -258,7 +274,9 @@ class Grasps:
             widths=self.widths.copy(),
             depths=self.depths.copy(),
             mu_min=None if self.mu_min is None else self.mu_min.copy(),
-            collision_object=None if self.collision_object is None else self.collision_object.copy(),
+            collision_object=None
+            if self.collision_object is None
+            else self.collision_object.copy(),
             collision_plane=None if self.collision_plane is None else self.collision_plane.copy(),
             empty=None if self.empty is None else self.empty.copy(),
             contacts=contacts,
@@ -278,10 +296,15 @@ class Grasps:
         if len(grippers) != 1:
             raise ValueError("parts: all parts must have the same gripper")
         names = ("poses", "widths", "depths") + (_LABELS if parts[0].labelled else ())
-        return cls(**{n: np.concatenate([getattr(p, n) for p in parts]) for n in names}, gripper=parts[0].gripper)
+        return cls(
+            **{n: np.concatenate([getattr(p, n) for p in parts]) for n in names},
+            gripper=parts[0].gripper,
+        )
 
     @classmethod
-    def empty_batch(cls, gripper: ParallelJawGripper | None = None, labelled: bool = True) -> Grasps:
+    def empty_batch(
+        cls, gripper: ParallelJawGripper | None = None, labelled: bool = True
+    ) -> Grasps:
         """A batch of zero grasps."""
         labels = {}
         if labelled:
@@ -293,7 +316,13 @@ class Grasps:
                 "contacts": np.zeros((0, 2, 3)),
                 "contact_normals": np.zeros((0, 2, 3)),
             }
-        return cls(poses=np.zeros((0, 4, 4)), widths=np.zeros(0), depths=np.zeros(0), gripper=gripper, **labels)
+        return cls(
+            poses=np.zeros((0, 4, 4)),
+            widths=np.zeros(0),
+            depths=np.zeros(0),
+            gripper=gripper,
+            **labels,
+        )
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> Path:
@@ -335,10 +364,14 @@ class Grasps:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {name: data[name] for name in data.files}
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as error:
-            raise ValueError(f"path: {str(path)!r} is not a readable .npz grasp file ({error})") from error
+            raise ValueError(
+                f"path: {str(path)!r} is not a readable .npz grasp file ({error})"
+            ) from error
         version = str(arrays.get("format", ""))
         if version != FORMAT_VERSION:
-            raise ValueError(f"path: {str(path)!r} has format {version!r}, expected {FORMAT_VERSION!r}")
+            raise ValueError(
+                f"path: {str(path)!r} has format {version!r}, expected {FORMAT_VERSION!r}"
+            )
         missing = [name for name in ("poses", "widths", "depths", "gripper") if name not in arrays]
         if missing:
             raise ValueError(f"path: {str(path)!r} lacks the arrays {missing}")
@@ -346,6 +379,12 @@ class Grasps:
         gripper = ParallelJawGripper.from_config(json.loads(gripper_json)) if gripper_json else None
         labels = {name: arrays[name] for name in _LABELS if name in arrays}
         try:
-            return cls(poses=arrays["poses"], widths=arrays["widths"], depths=arrays["depths"], gripper=gripper, **labels)
+            return cls(
+                poses=arrays["poses"],
+                widths=arrays["widths"],
+                depths=arrays["depths"],
+                gripper=gripper,
+                **labels,
+            )
         except ValueError as error:
             raise ValueError(f"path: {str(path)!r} holds inconsistent grasps: {error}") from error

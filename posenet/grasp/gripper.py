@@ -89,15 +89,20 @@ class ParallelJawGripper:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"{f.name}: expected a number in metres, got {value!r}")
             if not np.isfinite(value) or value < 0 or (value == 0 and f.name != "palm_depth"):
-                raise ValueError(f"{f.name}: expected a positive finite length in metres, got {value!r}")
+                raise ValueError(
+                    f"{f.name}: expected a positive finite length in metres, got {value!r}"
+                )
             object.__setattr__(self, f.name, float(value))
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
-        if self.palm_width is not None and self.palm_width < self.max_width + 2 * self.finger_thickness:
+        if (
+            self.palm_width is not None
+            and self.palm_width < self.max_width + 2 * self.finger_thickness
+        ):
             raise ValueError(
                 f"palm_width: expected at least max_width + 2 finger_thickness = "
-                f"{self.max_width + 2 * self.finger_thickness:.4f} m so that the fingers sit on the "
-                f"palm, got {self.palm_width}"
+                f"{self.max_width + 2 * self.finger_thickness:.4f} m so that the fingers sit "
+                f"on the palm, got {self.palm_width}"
             )
 
     # ------------------------------------------------------------------ construction
@@ -107,7 +112,9 @@ class ParallelJawGripper:
         return [f.name for f in dataclasses.fields(cls)]
 
     @classmethod
-    def from_config(cls, config: ParallelJawGripper | str | Mapping[str, Any] | None) -> ParallelJawGripper:
+    def from_config(
+        cls, config: ParallelJawGripper | str | Mapping[str, Any] | None
+    ) -> ParallelJawGripper:
         """A gripper from a preset name, a mapping of fields, or an existing gripper.
 
         Args:
@@ -125,18 +132,22 @@ class ParallelJawGripper:
             return config
         if isinstance(config, str):
             if config not in GRIPPER_PRESETS:
-                raise ValueError(f"gripper: unknown preset {config!r}; expected one of {sorted(GRIPPER_PRESETS)}")
+                raise ValueError(
+                    f"gripper: unknown preset {config!r}; expected one of {sorted(GRIPPER_PRESETS)}"
+                )
             return GRIPPER_PRESETS[config]
         if not isinstance(config, Mapping):
             raise ValueError(
-                f"gripper: expected a preset name, a mapping or a ParallelJawGripper, got {type(config).__name__}"
+                "gripper: expected a preset name, a mapping or a ParallelJawGripper, "
+                f"got {type(config).__name__}"
             )
         values = dict(config)
         base = cls.from_config(values.pop("preset")) if "preset" in values else cls()
         unknown = sorted(set(values) - set(cls.field_names()))
         if unknown:
             raise ValueError(
-                f"gripper: unknown field(s) {unknown}; valid fields are {cls.field_names() + ['preset']}"
+                f"gripper: unknown field(s) {unknown}; "
+                f"valid fields are {cls.field_names() + ['preset']}"
             )
         return dataclasses.replace(base, **values)
 
@@ -167,7 +178,9 @@ class ParallelJawGripper:
         base = self.finger_base(depths)
         t = self.finger_thickness
         h = 0.5 * self.finger_width
-        palm_y = half + t if self.palm_width is None else torch.full_like(half, 0.5 * self.palm_width)
+        palm_y = (
+            half + t if self.palm_width is None else torch.full_like(half, 0.5 * self.palm_width)
+        )
         palm_z = h if self.palm_height is None else 0.5 * self.palm_height
         zero = torch.zeros_like(half)
 
@@ -221,7 +234,8 @@ class ParallelJawGripper:
             and the 4x4 transform that places it in the grasp frame.
         """
         lower, upper = self.box_bounds(
-            torch.tensor(float(width), dtype=torch.float64), torch.tensor(float(depth), dtype=torch.float64)
+            torch.tensor(float(width), dtype=torch.float64),
+            torch.tensor(float(depth), dtype=torch.float64),
         )
         result = []
         for lo, hi in zip(lower.numpy(), upper.numpy()):

@@ -14,7 +14,12 @@ import torch
 import trimesh
 
 from posenet.assets.model import ObjectModel
-from posenet.grasp.collision import SupportPlane, collides_exact, collides_fast, points_between_fingers
+from posenet.grasp.collision import (
+    SupportPlane,
+    collides_exact,
+    collides_fast,
+    points_between_fingers,
+)
 from posenet.grasp.contacts import finger_contacts
 from posenet.grasp.grasps import Grasps
 from posenet.grasp.gripper import ParallelJawGripper
@@ -54,8 +59,14 @@ def label_grasps(
     if not isinstance(grasps, Grasps):
         raise ValueError(f"grasps: expected a Grasps, got {type(grasps).__name__}")
     if collision not in COLLISION_METHODS:
-        raise ValueError(f"collision: unknown method {collision!r}; expected one of {list(COLLISION_METHODS)}")
-    if isinstance(empty_threshold, bool) or not isinstance(empty_threshold, int) or empty_threshold < 0:
+        raise ValueError(
+            f"collision: unknown method {collision!r}; expected one of {list(COLLISION_METHODS)}"
+        )
+    if (
+        isinstance(empty_threshold, bool)
+        or not isinstance(empty_threshold, int)
+        or empty_threshold < 0
+    ):
         raise ValueError(f"empty_threshold: expected an integer >= 0, got {empty_threshold!r}")
     if plane is not None and not isinstance(plane, SupportPlane):
         raise ValueError(f"plane: expected a SupportPlane or None, got {type(plane).__name__}")
@@ -68,12 +79,16 @@ def label_grasps(
         found = contacts.found
         points = torch.as_tensor(contacts.points[found])
         normals = torch.as_tensor(contacts.normals[found])
-        mu_min[found] = min_friction(points[:, 0], normals[:, 0], points[:, 1], normals[:, 1]).numpy()
+        mu_min[found] = min_friction(
+            points[:, 0], normals[:, 0], points[:, 1], normals[:, 1]
+        ).numpy()
     check = collides_fast if collision == "fast" else collides_exact
     flags = check(target, grasps.poses, grasps.widths, grasps.depths, gripper, plane=plane)
     between = flags.points_between
     if between is None:
-        between = points_between_fingers(target, grasps.poses, grasps.widths, grasps.depths, gripper)
+        between = points_between_fingers(
+            target, grasps.poses, grasps.widths, grasps.depths, gripper
+        )
     return Grasps(
         poses=grasps.poses.copy(),
         widths=grasps.widths.copy(),

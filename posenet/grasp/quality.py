@@ -43,7 +43,8 @@ FRICTION_GRID: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
 
 _UNIT_TOLERANCE = 1e-3
 _TWO_HARD_CONTACTS = (
-    "rank<6: two hard point contacts cannot resist torsion about the contact line; use soft_finger=True"
+    "rank<6: two hard point contacts cannot resist torsion about the contact line; "
+    "use soft_finger=True"
 )
 
 
@@ -54,7 +55,9 @@ def _as_tensor(x: Any, name: str) -> Tensor:
         try:
             t = torch.as_tensor(np.asarray(x, dtype=np.float64))
         except (TypeError, ValueError) as error:
-            raise ValueError(f"{name}: expected a tensor of shape (..., 3), got {type(x).__name__}") from error
+            raise ValueError(
+                f"{name}: expected a tensor of shape (..., 3), got {type(x).__name__}"
+            ) from error
     if not t.is_floating_point():
         t = t.to(torch.get_default_dtype())
     if t.dim() == 0 or t.shape[-1] != 3:
@@ -69,7 +72,8 @@ def _check_unit(normals: Tensor, name: str) -> None:
     worst = (norm - 1).abs().max() if norm.numel() else torch.tensor(0.0)
     if worst > _UNIT_TOLERANCE:
         raise ValueError(
-            f"{name}: expected unit normals (| |n| - 1 | <= {_UNIT_TOLERANCE}), got norms deviating by {float(worst):.3g}"
+            f"{name}: expected unit normals (| |n| - 1 | <= {_UNIT_TOLERANCE}), "
+            f"got norms deviating by {float(worst):.3g}"
         )
 
 
@@ -78,7 +82,9 @@ def _safe_norm(v: Tensor) -> Tensor:
     # so its subgradient 0 is used there.
     sq = (v * v).sum(-1)
     positive = sq > 0
-    return torch.where(positive, torch.sqrt(torch.where(positive, sq, torch.ones_like(sq))), torch.zeros_like(sq))
+    return torch.where(
+        positive, torch.sqrt(torch.where(positive, sq, torch.ones_like(sq))), torch.zeros_like(sq)
+    )
 
 
 def min_friction(p1: Tensor, n1: Tensor, p2: Tensor, n2: Tensor) -> Tensor:
@@ -114,8 +120,12 @@ def min_friction(p1: Tensor, n1: Tensor, p2: Tensor, n2: Tensor) -> Tensor:
         >>> float(min_friction(p1, n1, p2, torch.tensor([0.0, 1.0, 0.0])))  # tan(20 deg)
         0.36397...
     """
-    p1, n1, p2, n2 = (_as_tensor(x, name) for x, name in ((p1, "p1"), (n1, "n1"), (p2, "p2"), (n2, "n2")))
-    dtype = torch.promote_types(torch.promote_types(p1.dtype, p2.dtype), torch.promote_types(n1.dtype, n2.dtype))
+    p1, n1, p2, n2 = (
+        _as_tensor(x, name) for x, name in ((p1, "p1"), (n1, "n1"), (p2, "p2"), (n2, "n2"))
+    )
+    dtype = torch.promote_types(
+        torch.promote_types(p1.dtype, p2.dtype), torch.promote_types(n1.dtype, n2.dtype)
+    )
     p1, n1, p2, n2 = (x.to(dtype) for x in (p1, n1, p2, n2))
     try:
         p1, n1, p2, n2 = torch.broadcast_tensors(p1, n1, p2, n2)
@@ -147,7 +157,9 @@ def min_friction(p1: Tensor, n1: Tensor, p2: Tensor, n2: Tensor) -> Tensor:
     return torch.maximum(tan1, tan2)
 
 
-def friction_labels(mu_min: Tensor | np.ndarray, mu_grid: Sequence[float] = FRICTION_GRID) -> Tensor | np.ndarray:
+def friction_labels(
+    mu_min: Tensor | np.ndarray, mu_grid: Sequence[float] = FRICTION_GRID
+) -> Tensor | np.ndarray:
     """Whether each grasp holds at each friction coefficient of a grid.
 
     Args:
@@ -159,9 +171,13 @@ def friction_labels(mu_min: Tensor | np.ndarray, mu_grid: Sequence[float] = FRIC
     """
     grid = np.asarray(mu_grid, dtype=np.float64).reshape(-1)
     if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
-        raise ValueError(f"mu_grid: expected positive finite friction coefficients, got {grid.tolist()}")
+        raise ValueError(
+            f"mu_grid: expected positive finite friction coefficients, got {grid.tolist()}"
+        )
     if isinstance(mu_min, Tensor):
-        return mu_min.unsqueeze(-1) <= torch.as_tensor(grid, dtype=mu_min.dtype, device=mu_min.device)
+        return mu_min.unsqueeze(-1) <= torch.as_tensor(
+            grid, dtype=mu_min.dtype, device=mu_min.device
+        )
     return np.asarray(mu_min, dtype=np.float64)[..., None] <= grid
 
 
@@ -216,7 +232,9 @@ def _wrench_matrix(
     torque_scale: float | None,
 ) -> np.ndarray:
     arms = points - center
-    length = torque_scale if torque_scale is not None else float(np.linalg.norm(arms, axis=-1).max())
+    length = (
+        torque_scale if torque_scale is not None else float(np.linalg.norm(arms, axis=-1).max())
+    )
     if length <= 0:
         length = 1.0
     angles = 2.0 * math.pi * np.arange(num_edges) / num_edges
@@ -248,7 +266,9 @@ def _origin_inside_lp(wrenches: np.ndarray) -> bool:
     b_eq[6] = 1.0
     a_ub = np.concatenate([-np.eye(count), np.ones((count, 1))], axis=1)
     bounds = [(0.0, None)] * count + [(None, 1.0 / count)]
-    result = linprog(cost, A_ub=a_ub, b_ub=np.zeros(count), A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    result = linprog(
+        cost, A_ub=a_ub, b_ub=np.zeros(count), A_eq=a_eq, b_eq=b_eq, bounds=bounds, method="highs"
+    )
     return bool(result.status == 0 and -result.fun > 1e-9)
 
 
@@ -315,14 +335,18 @@ def force_closure(
     if pts.dim() < 2:
         raise ValueError(f"points: expected shape (..., N, 3), got {tuple(pts.shape)}")
     if nrm.shape != pts.shape:
-        raise ValueError(f"normals: expected the shape of points {tuple(pts.shape)}, got {tuple(nrm.shape)}")
+        raise ValueError(
+            f"normals: expected the shape of points {tuple(pts.shape)}, got {tuple(nrm.shape)}"
+        )
     _check_unit(nrm, "normals")
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu <= 0:
         raise ValueError(f"mu: expected a positive finite friction coefficient, got {mu!r}")
     if isinstance(num_edges, bool) or not isinstance(num_edges, int) or num_edges < 3:
         raise ValueError(f"num_edges: expected an integer >= 3, got {num_edges!r}")
     if not math.isfinite(torsional_friction) or torsional_friction < 0:
-        raise ValueError(f"torsional_friction: expected a finite length >= 0, got {torsional_friction!r}")
+        raise ValueError(
+            f"torsional_friction: expected a finite length >= 0, got {torsional_friction!r}"
+        )
     if torque_scale is not None and (not math.isfinite(torque_scale) or torque_scale <= 0):
         raise ValueError(f"torque_scale: expected a positive length or None, got {torque_scale!r}")
     if method not in ("lp", "hull"):
@@ -341,12 +365,15 @@ def force_closure(
             centers = com.expand(*batch, 3).reshape(-1, 3).numpy()
         except RuntimeError as error:
             raise ValueError(
-                f"center_of_mass: expected shape {tuple(batch) + (3,)} or broadcastable, got {tuple(com.shape)}"
+                f"center_of_mass: expected shape {tuple(batch) + (3,)} or broadcastable, "
+                f"got {tuple(com.shape)}"
             ) from error
 
     holds, epsilons, ranks, reasons = [], [], [], []
     for p, n, c in zip(flat_points, flat_normals, centers):
-        wrenches = _wrench_matrix(p, n, float(mu), num_edges, soft_finger, torsional_friction, c, torque_scale)
+        wrenches = _wrench_matrix(
+            p, n, float(mu), num_edges, soft_finger, torsional_friction, c, torque_scale
+        )
         singular = np.linalg.svd(wrenches, compute_uv=False)
         rank = int(np.sum(singular > 1e-10 * max(singular.max(), 1e-300)))
         ok, eps = False, 0.0
@@ -365,7 +392,11 @@ def force_closure(
                 ok = distance is not None and distance > 1e-9
             if ok and distance is not None:
                 eps = max(distance, 0.0)
-            reason = "force closure" if ok else "the origin is not strictly inside the convex hull of the contact wrenches"
+            reason = (
+                "force closure"
+                if ok
+                else "the origin is not strictly inside the convex hull of the contact wrenches"
+            )
         holds.append(ok)
         epsilons.append(eps)
         ranks.append(rank)

@@ -32,7 +32,14 @@ class RayHits:
         entering: the ray enters the surface there (direction against the outward normal), (H,).
     """
 
-    def __init__(self, ray: np.ndarray, distance: np.ndarray, face: np.ndarray, normal: np.ndarray, entering: np.ndarray):
+    def __init__(
+        self,
+        ray: np.ndarray,
+        distance: np.ndarray,
+        face: np.ndarray,
+        normal: np.ndarray,
+        entering: np.ndarray,
+    ):
         self.ray = ray
         self.distance = distance
         self.face = face
@@ -74,7 +81,10 @@ class MeshRaycaster:
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
         if origins.shape != directions.shape:
-            raise ValueError(f"origins, directions: expected equal shapes (R, 3), got {origins.shape} and {directions.shape}")
+            raise ValueError(
+                "origins, directions: expected equal shapes (R, 3), "
+                f"got {origins.shape} and {directions.shape}"
+            )
         if not (np.all(np.isfinite(origins)) and np.all(np.isfinite(directions))):
             raise ValueError("origins, directions: contain NaN or infinite values")
         norm = np.linalg.norm(directions, axis=1, keepdims=True)
@@ -82,7 +92,9 @@ class MeshRaycaster:
             raise ValueError("directions: expected non-zero ray directions")
         return origins, directions / norm
 
-    def all_hits(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf) -> RayHits:
+    def all_hits(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+    ) -> RayHits:
         """Every intersection along each ray up to ``max_distance``.
 
         Hits on a shared edge or vertex, reported once per touching triangle, are merged into one.
@@ -97,8 +109,16 @@ class MeshRaycaster:
         """
         origins, directions = self._rays(origins, directions)
         if origins.shape[0] == 0:
-            return RayHits(np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, bool))
-        rays = self._o3d.core.Tensor(np.concatenate([origins, directions], axis=1).astype(np.float32))
+            return RayHits(
+                np.zeros(0, np.int64),
+                np.zeros(0),
+                np.zeros(0, np.int64),
+                np.zeros((0, 3)),
+                np.zeros(0, bool),
+            )
+        rays = self._o3d.core.Tensor(
+            np.concatenate([origins, directions], axis=1).astype(np.float32)
+        )
         result = self._scene.list_intersections(rays)
         ray = result["ray_ids"].numpy().astype(np.int64)
         distance = result["t_hit"].numpy().astype(np.float64)
@@ -114,10 +134,18 @@ class MeshRaycaster:
             same = (ray[1:] == ray[:-1]) & (entering[1:] == entering[:-1])
             same &= np.abs(distance[1:] - distance[:-1]) <= 1e-6 * max(self.scale, 1e-3)
             keep = np.concatenate([[True], ~same])
-            ray, distance, face, normal, entering = ray[keep], distance[keep], face[keep], normal[keep], entering[keep]
+            ray, distance, face, normal, entering = (
+                ray[keep],
+                distance[keep],
+                face[keep],
+                normal[keep],
+                entering[keep],
+            )
         return RayHits(ray, distance, face, normal, entering)
 
-    def first_hit(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    def first_hit(
+        self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The nearest intersection of each ray.
 
         Args:
@@ -131,7 +159,9 @@ class MeshRaycaster:
         origins, directions = self._rays(origins, directions)
         if origins.shape[0] == 0:
             return np.zeros(0), np.zeros(0, np.int64)
-        rays = self._o3d.core.Tensor(np.concatenate([origins, directions], axis=1).astype(np.float32))
+        rays = self._o3d.core.Tensor(
+            np.concatenate([origins, directions], axis=1).astype(np.float32)
+        )
         result = self._scene.cast_rays(rays)
         distance = result["t_hit"].numpy().astype(np.float64)
         face = result["primitive_ids"].numpy().astype(np.int64)

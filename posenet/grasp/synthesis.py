@@ -54,7 +54,10 @@ def _cone_directions(axes: np.ndarray, half_angle: float, rng: np.random.Generat
     azimuth = rng.uniform(0.0, 2.0 * math.pi, axes.shape[0])
     u = _perpendicular(axes)
     w = np.cross(axes, u)
-    return _unit(cos[:, None] * axes + sin[:, None] * (np.cos(azimuth)[:, None] * u + np.sin(azimuth)[:, None] * w))
+    return _unit(
+        cos[:, None] * axes
+        + sin[:, None] * (np.cos(azimuth)[:, None] * u + np.sin(azimuth)[:, None] * w)
+    )
 
 
 def _horizontal_directions(
@@ -73,14 +76,18 @@ def _horizontal_directions(
     return _unit(np.cos(phi)[:, None] * h + np.sin(phi)[:, None] * side), reachable
 
 
-def _pick_exits(hits, count: int, min_chord: float, max_chord: float, offset: float, rng: np.random.Generator):
+def _pick_exits(
+    hits, count: int, min_chord: float, max_chord: float, offset: float, rng: np.random.Generator
+):
     chord = hits.distance - offset
     valid = ~hits.entering & (chord > min_chord) & (chord <= max_chord)
     ray, chord = hits.ray[valid], chord[valid]
     per_ray = np.bincount(ray, minlength=count)
     starts = np.concatenate([[0], np.cumsum(per_ray)[:-1]])
     has = per_ray > 0
-    choice = starts[has] + np.floor(rng.uniform(0.0, 1.0, int(has.sum())) * per_ray[has]).astype(np.int64)
+    choice = starts[has] + np.floor(rng.uniform(0.0, 1.0, int(has.sum())) * per_ray[has]).astype(
+        np.int64
+    )
     return np.flatnonzero(has), chord[choice]
 
 
@@ -129,23 +136,36 @@ def synthesize_grasps(
     """
     target = as_grasp_target(model)
     gripper = ParallelJawGripper.from_config(gripper)
-    if isinstance(num_candidates, bool) or not isinstance(num_candidates, int) or num_candidates < 1:
+    if (
+        isinstance(num_candidates, bool)
+        or not isinstance(num_candidates, int)
+        or num_candidates < 1
+    ):
         raise ValueError(f"num_candidates: expected a positive integer, got {num_candidates!r}")
     if mode not in MODES:
         raise ValueError(f"mode: unknown {mode!r}; expected one of {list(MODES)}")
     if not (math.isfinite(cone_friction) and cone_friction > 0):
-        raise ValueError(f"cone_friction: expected a positive friction coefficient, got {cone_friction!r}")
+        raise ValueError(
+            f"cone_friction: expected a positive friction coefficient, got {cone_friction!r}"
+        )
     depth_values = np.asarray(depths, dtype=np.float64).reshape(-1)
     if depth_values.size == 0 or not np.all(np.isfinite(depth_values)) or np.any(depth_values <= 0):
         raise ValueError(f"depths: expected positive depths in metres, got {list(depths)!r}")
     if gripper.palm_depth is None and np.any(depth_values >= gripper.finger_length):
         raise ValueError(
-            f"depths: expected depths below the finger length {gripper.finger_length} m, got {depth_values.tolist()}"
+            f"depths: expected depths below the finger length {gripper.finger_length} m, "
+            f"got {depth_values.tolist()}"
         )
     if not (math.isfinite(opening_margin) and 0 <= opening_margin < 0.5 * gripper.max_width):
-        raise ValueError(f"opening_margin: expected a length in [0, max_width / 2), got {opening_margin!r}")
+        raise ValueError(
+            f"opening_margin: expected a length in [0, max_width / 2), got {opening_margin!r}"
+        )
     up_vector = np.asarray(up, dtype=np.float64)
-    if up_vector.shape != (3,) or not np.all(np.isfinite(up_vector)) or np.linalg.norm(up_vector) < 1e-9:
+    if (
+        up_vector.shape != (3,)
+        or not np.all(np.isfinite(up_vector))
+        or np.linalg.norm(up_vector) < 1e-9
+    ):
         raise ValueError(f"up: expected a finite non-zero 3-vector, got {up!r}")
     up_vector = up_vector / np.linalg.norm(up_vector)
     if isinstance(plane, str):
@@ -167,8 +187,12 @@ def synthesize_grasps(
         needed = num_candidates - found
         if needed <= 0:
             break
-        count = int(min(max(64, math.ceil(1.3 * needed / max(rate, 0.02))), 20 * num_candidates + 64))
-        points, faces = trimesh.sample.sample_surface(target.mesh, count, seed=int(rng.integers(2**31)))
+        count = int(
+            min(max(64, math.ceil(1.3 * needed / max(rate, 0.02))), 20 * num_candidates + 64)
+        )
+        points, faces = trimesh.sample.sample_surface(
+            target.mesh, count, seed=int(rng.integers(2**31))
+        )
         points = np.asarray(points, dtype=np.float64)
         inward = -np.asarray(target.mesh.face_normals[faces], dtype=np.float64)
         if mode == "6dof":
@@ -177,8 +201,12 @@ def synthesize_grasps(
             directions, reachable = _horizontal_directions(inward, up_vector, half_angle, rng)
             points = points[reachable]
         origins = points - offset * directions
-        hits = target.raycaster.all_hits(origins, directions, max_distance=gripper.max_width + 2 * offset)
-        rays, chords = _pick_exits(hits, points.shape[0], 2 * offset, gripper.max_width, offset, rng)
+        hits = target.raycaster.all_hits(
+            origins, directions, max_distance=gripper.max_width + 2 * offset
+        )
+        rays, chords = _pick_exits(
+            hits, points.shape[0], 2 * offset, gripper.max_width, offset, rng
+        )
         rate = max(len(rays) / count, 0.0)
         if len(rays) == 0:
             continue
@@ -198,13 +226,15 @@ def synthesize_grasps(
         found += len(rays)
     if found == 0:
         warnings.warn(
-            f"synthesize_grasps: no antipodal pair of {target.name} fits the gripper's {gripper.max_width} m opening",
+            f"synthesize_grasps: no antipodal pair of {target.name} fits the gripper's "
+            f"{gripper.max_width} m opening",
             stacklevel=2,
         )
         return Grasps.empty_batch(gripper)
     if found < num_candidates:
         warnings.warn(
-            f"synthesize_grasps: found {found} of {num_candidates} candidates on {target.name} in {max_rounds} rounds",
+            f"synthesize_grasps: found {found} of {num_candidates} candidates on {target.name} "
+            f"in {max_rounds} rounds",
             stacklevel=2,
         )
     keep = slice(0, min(found, num_candidates))
@@ -214,4 +244,6 @@ def synthesize_grasps(
         depths=np.concatenate(depth_parts)[keep],
         gripper=gripper,
     )
-    return label_grasps(target, grasps, gripper, plane=plane, collision=collision, empty_threshold=empty_threshold)
+    return label_grasps(
+        target, grasps, gripper, plane=plane, collision=collision, empty_threshold=empty_threshold
+    )

@@ -32,6 +32,15 @@ class GraspTarget:
         seed: seed of the dense sample.
         name: a label for messages.
 
+    Attributes:
+        mesh: the mesh.
+        raycaster: its :class:`~posenet.grasp.raycast.MeshRaycaster`.
+        points: the dense surface sample, (P, 3).
+        point_normals: outward face normals at the sample points, (P, 3).
+        point_spacing: the sample's actual mean spacing, ``sqrt(area / P)``, metres.
+        watertight: whether the mesh is watertight (inside tests by ray parity apply).
+        extent: the bounding-box diagonal, metres.
+
     Raises:
         ValueError: an empty mesh, non-finite vertices, a mesh of zero area, bad sample sizes.
     """
@@ -46,7 +55,9 @@ class GraspTarget:
         name: str = "model",
     ):
         if not isinstance(mesh, trimesh.Trimesh):
-            raise ValueError(f"{name}: expected a trimesh.Trimesh or an ObjectModel, got {type(mesh).__name__}")
+            raise ValueError(
+                f"{name}: expected a trimesh.Trimesh or an ObjectModel, got {type(mesh).__name__}"
+            )
         if len(mesh.faces) == 0 or len(mesh.vertices) < 3:
             raise ValueError(f"{name}: the mesh is empty (no triangles)")
         if not np.all(np.isfinite(mesh.vertices)):
@@ -57,12 +68,16 @@ class GraspTarget:
         if not (math.isfinite(point_spacing) and point_spacing > 0):
             raise ValueError(f"point_spacing: expected a positive length, got {point_spacing!r}")
         if not (1 <= min_points <= max_points):
-            raise ValueError(f"min_points, max_points: expected 1 <= min_points <= max_points, got {min_points}, {max_points}")
+            raise ValueError(
+                "min_points, max_points: expected 1 <= min_points <= max_points, "
+                f"got {min_points}, {max_points}"
+            )
         self.mesh = mesh
         self.name = name
         self.raycaster = MeshRaycaster(mesh)
         count = int(np.clip(round(area / point_spacing**2), min_points, max_points))
         points, faces = trimesh.sample.sample_surface(mesh, count, seed=seed)
+        self.point_spacing = math.sqrt(area / count)
         self.points = np.asarray(points, dtype=np.float64)
         self.point_normals = np.asarray(mesh.face_normals[faces], dtype=np.float64)
         self.watertight = bool(mesh.is_watertight)
@@ -97,7 +112,9 @@ class GraspTarget:
         return self._manager
 
 
-def as_grasp_target(model: ObjectModel | trimesh.Trimesh | GraspTarget, name: str = "model") -> GraspTarget:
+def as_grasp_target(
+    model: ObjectModel | trimesh.Trimesh | GraspTarget, name: str = "model"
+) -> GraspTarget:
     """A :class:`GraspTarget` from an object model, a mesh, or a target (returned as is).
 
     Args:
@@ -110,4 +127,7 @@ def as_grasp_target(model: ObjectModel | trimesh.Trimesh | GraspTarget, name: st
         return GraspTarget(model.mesh, name=f"{name} {model.name!r}")
     if isinstance(model, trimesh.Trimesh):
         return GraspTarget(model, name=name)
-    raise ValueError(f"{name}: expected an ObjectModel, a trimesh.Trimesh or a GraspTarget, got {type(model).__name__}")
+    raise ValueError(
+        f"{name}: expected an ObjectModel, a trimesh.Trimesh or a GraspTarget, "
+        f"got {type(model).__name__}"
+    )

@@ -99,14 +99,23 @@ def category_grasps_to_camera(
     """
     if not isinstance(shape, ObjectModel):
         raise ValueError(f"shape: expected an ObjectModel, got {type(shape).__name__}")
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, (int, float))
+        or not math.isfinite(scale)
+        or scale <= 0
+    ):
         raise ValueError(f"scale: expected a positive finite NOCS scale, got {scale!r}")
-    gripper = ParallelJawGripper.from_config(gripper if gripper is not None else grasps_shape.gripper)
+    gripper = ParallelJawGripper.from_config(
+        gripper if gripper is not None else grasps_shape.gripper
+    )
     T = pose_matrix(R, t)
     k = float(scale) / shape.diagonal
     center = shape.center
     poses = grasps_shape.poses.copy()
     poses[:, :3, 3] = k * (poses[:, :3, 3] - center)
     widths = k * grasps_shape.widths
-    moved = Grasps(poses=T @ poses, widths=widths, depths=grasps_shape.depths.copy(), gripper=gripper)
+    moved = Grasps(
+        poses=T @ poses, widths=widths, depths=grasps_shape.depths.copy(), gripper=gripper
+    )
     return moved, widths <= gripper.max_width

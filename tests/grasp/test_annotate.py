@@ -14,7 +14,10 @@ QUIET = ["num_candidates=40", "progress=false"]
 
 def _mesh_folder(folder, names):
     folder.mkdir()
-    shapes = {"obj_000003": trimesh.creation.box(extents=(0.04, 0.05, 0.03)), "obj_000007": trimesh.creation.capsule(0.04, 0.02)}
+    shapes = {
+        "obj_000003": trimesh.creation.box(extents=(0.04, 0.05, 0.03)),
+        "obj_000007": trimesh.creation.capsule(0.04, 0.02),
+    }
     for name in names:
         shapes[name].export(folder / f"{name}.obj")
     return folder
@@ -37,32 +40,53 @@ def test_mesh_folder_annotations_sit_next_to_the_meshes(tmp_path):
     alone = _mesh_folder(tmp_path / "alone", ["obj_000007"])
     main(["source=mesh_dir", f"path={alone}", "seed=3", *QUIET])
     np.testing.assert_array_equal(
-        Grasps.load(alone / "grasps" / "obj_000007.npz").poses, Grasps.load(folder / "grasps" / "obj_000007.npz").poses
+        Grasps.load(alone / "grasps" / "obj_000007.npz").poses,
+        Grasps.load(folder / "grasps" / "obj_000007.npz").poses,
     )
 
 
 def test_bop_models_folder(tmp_path):
-    model = ObjectModel(name="obj_000001", obj_id=1, mesh=trimesh.creation.cylinder(radius=0.025, height=0.06))
+    model = ObjectModel(
+        name="obj_000001", obj_id=1, mesh=trimesh.creation.cylinder(radius=0.025, height=0.06)
+    )
     write_bop_models([model], tmp_path / "models")
     out = tmp_path / "labels"
-    index_path = main(["source=bop_models", f"path={tmp_path / 'models'}", f"out={out}", "mode=topdown", "up=[0,0,1]", *QUIET])
+    index_path = main(
+        [
+            "source=bop_models",
+            f"path={tmp_path / 'models'}",
+            f"out={out}",
+            "mode=topdown",
+            "up=[0,0,1]",
+            *QUIET,
+        ]
+    )
     index = json.loads(index_path.read_text())
     assert index["models"]["obj_000001"]["obj_id"] == 1 and index["up"] == [0.0, 0.0, 1.0]
     grasps = Grasps.load(out / "obj_000001.npz")
-    np.testing.assert_allclose(grasps.approach, np.broadcast_to([0.0, 0.0, -1.0], (40, 3)), atol=1e-12)
+    np.testing.assert_allclose(
+        grasps.approach, np.broadcast_to([0.0, 0.0, -1.0], (40, 3)), atol=1e-12
+    )
 
 
 def test_procedural_categories(tmp_path):
-    index_path = main(["source=procedural", f"out={tmp_path}", "categories=[can]", "count=1", *QUIET])
+    index_path = main(
+        ["source=procedural", f"out={tmp_path}", "categories=[can]", "count=1", *QUIET]
+    )
     index = json.loads(index_path.read_text())
-    assert list(index["models"]) == ["can_0000"] and index["models"]["can_0000"]["category"] == "can"
+    assert (
+        list(index["models"]) == ["can_0000"] and index["models"]["can_0000"]["category"] == "can"
+    )
     assert len(Grasps.load(tmp_path / "can_0000.npz")) == 40
 
 
 @pytest.mark.parametrize(
     "argv, match",
     [
-        (["source=procedural", "out=x", "num_candidate=5"], r"unknown key 'num_candidate'.*num_candidates"),
+        (
+            ["source=procedural", "out=x", "num_candidate=5"],
+            r"unknown key 'num_candidate'.*num_candidates",
+        ),
         (["source=shapenet", "path=x"], r"source: unknown 'shapenet'.*procedural"),
         (["source=mesh_dir"], "path: required"),
         (["source=procedural"], "out: required"),

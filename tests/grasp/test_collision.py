@@ -7,7 +7,12 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from posenet.assets.procedural import make_instance
-from posenet.grasp.collision import SupportPlane, collides_exact, collides_fast, points_between_fingers
+from posenet.grasp.collision import (
+    SupportPlane,
+    collides_exact,
+    collides_fast,
+    points_between_fingers,
+)
 from posenet.grasp.grasps import grasp_frames
 from posenet.grasp.gripper import BOX_NAMES, GRIPPER_PRESETS, ParallelJawGripper
 from posenet.grasp.synthesis import synthesize_grasps
@@ -24,7 +29,11 @@ def _random_grasps(target: GraspTarget, count: int, seed: int, spread: float = 0
     poses = np.tile(np.eye(4), (count, 1, 1))
     poses[:, :3, :3] = rotations
     poses[:, :3, 3] = centers
-    return poses, rng.uniform(0.01, GRIPPER.max_width, count), rng.choice([0.01, 0.02, 0.03, 0.04], count)
+    return (
+        poses,
+        rng.uniform(0.01, GRIPPER.max_width, count),
+        rng.choice([0.01, 0.02, 0.03, 0.04], count),
+    )
 
 
 def _penetrating_grasps(target: GraspTarget, count: int, seed: int, min_depth: float = 0.005):
@@ -77,7 +86,10 @@ def test_a_box_inside_a_thick_non_convex_object_collides():
 def test_fast_check_agrees_with_exact_check():
     mug = GraspTarget(make_instance("mug", 0).mesh)
     sets = [synthesize_grasps(mug, 200, seed=1, plane=None)]
-    for target, seed in ((mug, 2), (GraspTarget(trimesh.creation.box(extents=(0.05, 0.07, 0.04))), 3)):
+    for target, seed in (
+        (mug, 2),
+        (GraspTarget(trimesh.creation.box(extents=(0.05, 0.07, 0.04))), 3),
+    ):
         poses, widths, depths = _random_grasps(target, 200, seed)
         exact = collides_exact(target, poses, widths, depths, GRIPPER).object
         fast = collides_fast(target, poses, widths, depths, GRIPPER).object
@@ -108,10 +120,15 @@ def test_plane_checks_agree_with_the_half_space_test(box_target):
     exact = collides_exact(box_target, poses, widths, depths, GRIPPER, plane=plane).plane
     fast = collides_fast(box_target, poses, widths, depths, GRIPPER, plane=plane).plane
     # Oracle: any corner of any box below the plane.
-    lower, upper = (b.numpy() for b in GRIPPER.box_bounds(torch.as_tensor(widths), torch.as_tensor(depths)))
+    lower, upper = (
+        b.numpy() for b in GRIPPER.box_bounds(torch.as_tensor(widths), torch.as_tensor(depths))
+    )
     bounds = np.stack([lower, upper], axis=-1)  # (G, 3 boxes, 3 axes, 2)
     corners = np.stack(
-        [np.stack([bounds[..., a, i] for a, i in enumerate(pick)], axis=-1) for pick in itertools.product((0, 1), repeat=3)],
+        [
+            np.stack([bounds[..., a, i] for a, i in enumerate(pick)], axis=-1)
+            for pick in itertools.product((0, 1), repeat=3)
+        ],
         axis=-2,
     ).reshape(len(poses), -1, 3)
     world = np.einsum("gij,gkj->gki", poses[:, :3, :3], corners) + poses[:, None, :3, 3]

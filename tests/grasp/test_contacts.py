@@ -42,7 +42,9 @@ def test_contacts_move_rigidly_with_object_and_grasp(box_mesh, random_pose):
 
 
 def test_no_contact_when_the_line_misses_or_a_finger_starts_inside(box_target):
-    poses = grasp_frames(np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]), [[0.0, 0.0, -1.0]] * 2, [[1.0, 0.0, 0.0]] * 2)
+    poses = grasp_frames(
+        np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0]]), [[0.0, 0.0, -1.0]] * 2, [[1.0, 0.0, 0.0]] * 2
+    )
     # First grasp: 2 cm opening on a 4 cm side, so both fingers start inside the box.
     contacts = finger_contacts(box_target, poses, np.array([0.02, 0.06]))
     assert contacts.found.tolist() == [False, False]
@@ -75,4 +77,6 @@ def test_thin_wall_gives_contacts_on_both_sides_of_the_wall():
     poses = grasp_frames(np.array([[0.032, 0.0, 0.0]]), [[0.0, 0.0, -1.0]], [[1.0, 0.0, 0.0]])
     contacts = finger_contacts(tube, poses, np.array([0.014]))
     assert contacts.found.all()
-    np.testing.assert_allclose(np.linalg.norm(contacts.points[0, :, :2], axis=1), [0.03, 0.034], atol=2e-4)
+    np.testing.assert_allclose(
+        np.linalg.norm(contacts.points[0, :, :2], axis=1), [0.03, 0.034], atol=2e-4
+    )

@@ -15,12 +15,19 @@ def _grasps(centers, closing=(1.0, 0.0, 0.0)) -> Grasps:
     count = len(centers)
     # Approach along the optical axis, away from the camera.
     poses = grasp_frames(centers, [[0.0, 0.0, 1.0]] * count, [closing] * count)
-    return Grasps(poses=poses, widths=np.full(count, 0.06), depths=np.full(count, 0.02), gripper=ParallelJawGripper())
+    return Grasps(
+        poses=poses,
+        widths=np.full(count, 0.06),
+        depths=np.full(count, 0.02),
+        gripper=ParallelJawGripper(),
+    )
 
 
 def _projected_corners(grasps: Grasps) -> np.ndarray:
     gripper = grasps.gripper
-    lower, upper = gripper.box_bounds(torch.as_tensor(grasps.widths), torch.as_tensor(grasps.depths))
+    lower, upper = gripper.box_bounds(
+        torch.as_tensor(grasps.widths), torch.as_tensor(grasps.depths)
+    )
     corners = []
     for g in range(len(grasps)):
         for lo, hi in zip(lower[g].numpy(), upper[g].numpy()):
@@ -43,8 +50,12 @@ def test_outline_is_drawn_where_opencv_projects_the_gripper():
     for u, v in corners:
         near = (np.abs(xs - u) <= 1.5) & (np.abs(ys - v) <= 1.5)
         assert near.any()
-    np.testing.assert_allclose([xs.min(), xs.max()], [corners[:, 0].min(), corners[:, 0].max()], atol=1.5)
-    np.testing.assert_allclose([ys.min(), ys.max()], [corners[:, 1].min(), corners[:, 1].max()], atol=1.5)
+    np.testing.assert_allclose(
+        [xs.min(), xs.max()], [corners[:, 0].min(), corners[:, 0].max()], atol=1.5
+    )
+    np.testing.assert_allclose(
+        [ys.min(), ys.max()], [corners[:, 1].min(), corners[:, 1].max()], atol=1.5
+    )
 
 
 def test_colours_per_grasp_and_grasps_behind_the_camera_are_skipped():

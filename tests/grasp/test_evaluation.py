@@ -36,7 +36,9 @@ def mug_grasps(mug):
 def _rotated(T: np.ndarray, axis, degrees: float) -> np.ndarray:
     # Rotation error in the object frame: R_est = R_true R_err.
     out = T.copy()
-    out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(np.radians(degrees) * np.asarray(axis, float)).as_matrix()
+    out[:3, :3] = (
+        T[:3, :3] @ Rotation.from_rotvec(np.radians(degrees) * np.asarray(axis, float)).as_matrix()
+    )
     return out
 
 
@@ -52,7 +54,9 @@ def test_exact_pose_keeps_every_label(mug, mug_grasps, random_pose):
     np.testing.assert_array_equal(fast, fast_labels.success())
 
 
-def test_twenty_degree_rotation_error_lowers_success_on_an_asymmetric_object(mug, mug_grasps, random_pose):
+def test_twenty_degree_rotation_error_lowers_success_on_an_asymmetric_object(
+    mug, mug_grasps, random_pose
+):
     model, target = mug
     good = mug_grasps[mug_grasps.success()[:, -1]]
     T = random_pose(1)
@@ -127,7 +131,9 @@ def test_precision_at_k_and_graspnet_ap_by_hand():
 
 
 def test_percent_cleared_by_hand():
-    scenes, cleared = percent_cleared(np.array([3, 1, 1, 3, 3]), np.array([True, False, True, False, False]))
+    scenes, cleared = percent_cleared(
+        np.array([3, 1, 1, 3, 3]), np.array([True, False, True, False, False])
+    )
     assert scenes.tolist() == [1, 3]
     np.testing.assert_allclose(cleared, [0.5, 1 / 3])
 

@@ -34,9 +34,13 @@ def test_grasp_frames_are_right_handed_with_closing_kept():
     approach = rng.normal(size=(50, 3))
     poses = grasp_frames(np.zeros((50, 3)), approach, closing)
     R = poses[:, :3, :3]
-    np.testing.assert_allclose(R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
-    np.testing.assert_allclose(R[:, :, 1], closing / np.linalg.norm(closing, axis=1, keepdims=True), atol=1e-12)
+    np.testing.assert_allclose(
+        R[:, :, 1], closing / np.linalg.norm(closing, axis=1, keepdims=True), atol=1e-12
+    )
     # The approach keeps its direction within the plane orthogonal to the closing axis.
     assert np.all(np.sum(R[:, :, 0] * approach, axis=1) > 0)
     np.testing.assert_allclose(poses[:, 3], np.broadcast_to([0, 0, 0, 1.0], (50, 4)))
@@ -53,8 +57,20 @@ def test_success_matrix_follows_friction_collisions_and_emptiness():
     grasps = _labelled()
     success = grasps.success([0.2, 0.6, 2.0])
     # mu_min 0.1 holds everywhere; 0.5 collides with the plane; inf never; 0.3 collides; 1.5 empty.
-    assert success.tolist() == [[True, True, True], [False, False, False], [False] * 3, [False] * 3, [False] * 3]
-    assert grasps.success([0.6], use_plane=False)[:, 0].tolist() == [True, True, False, False, False]
+    assert success.tolist() == [
+        [True, True, True],
+        [False, False, False],
+        [False] * 3,
+        [False] * 3,
+        [False] * 3,
+    ]
+    assert grasps.success([0.6], use_plane=False)[:, 0].tolist() == [
+        True,
+        True,
+        False,
+        False,
+        False,
+    ]
     np.testing.assert_allclose(grasps.scores, [1.0, 0.6, 0.0, 0.8, 0.0])
     assert grasps.collision.tolist() == [False, True, False, True, False]
 
@@ -64,7 +80,17 @@ def test_save_load_round_trip_is_exact_and_atomic(tmp_path):
     path = grasps.save(tmp_path / "sub" / "obj.npz")
     assert sorted(p.name for p in path.parent.iterdir()) == ["obj.npz"]
     loaded = Grasps.load(path)
-    for name in ("poses", "widths", "depths", "mu_min", "collision_object", "collision_plane", "empty", "contacts", "contact_normals"):
+    for name in (
+        "poses",
+        "widths",
+        "depths",
+        "mu_min",
+        "collision_object",
+        "collision_plane",
+        "empty",
+        "contacts",
+        "contact_normals",
+    ):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(grasps, name))
     assert loaded.gripper == grasps.gripper
     with np.load(path) as data:
@@ -105,7 +131,9 @@ def test_transformed_moves_poses_and_contacts_and_keeps_labels():
     moved = grasps.transformed(T)
     np.testing.assert_allclose(moved.centers, grasps.centers @ T[:3, :3].T + T[:3, 3], atol=1e-12)
     np.testing.assert_allclose(moved.contacts, grasps.contacts @ T[:3, :3].T + T[:3, 3], atol=1e-12)
-    np.testing.assert_allclose(moved.contact_normals, grasps.contact_normals @ T[:3, :3].T, atol=1e-12)
+    np.testing.assert_allclose(
+        moved.contact_normals, grasps.contact_normals @ T[:3, :3].T, atol=1e-12
+    )
     np.testing.assert_array_equal(moved.success(), grasps.success())
     back = moved.transformed(np.linalg.inv(T))
     np.testing.assert_allclose(back.poses, grasps.poses, atol=1e-12)
@@ -140,7 +168,17 @@ def test_constructor_validates_shapes_and_labels():
 
 
 def _fields(grasps: Grasps) -> dict:
-    names = ("poses", "widths", "depths", "mu_min", "collision_object", "collision_plane", "empty", "contacts", "contact_normals")
+    names = (
+        "poses",
+        "widths",
+        "depths",
+        "mu_min",
+        "collision_object",
+        "collision_plane",
+        "empty",
+        "contacts",
+        "contact_normals",
+    )
     return {name: getattr(grasps, name) for name in names}
 
 

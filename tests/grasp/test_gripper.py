@@ -19,8 +19,14 @@ def test_default_is_a_franka_like_hand():
 def test_grasp_frame_convention_fingers_on_y_tips_at_depth():
     g = ParallelJawGripper()
     width, depth = 0.05, 0.02
-    lower, upper = g.box_bounds(torch.tensor(width, dtype=torch.float64), torch.tensor(depth, dtype=torch.float64))
-    left, right, palm = BOX_NAMES.index("left_finger"), BOX_NAMES.index("right_finger"), BOX_NAMES.index("palm")
+    lower, upper = g.box_bounds(
+        torch.tensor(width, dtype=torch.float64), torch.tensor(depth, dtype=torch.float64)
+    )
+    left, right, palm = (
+        BOX_NAMES.index("left_finger"),
+        BOX_NAMES.index("right_finger"),
+        BOX_NAMES.index("palm"),
+    )
     # Fingers close along y: inner faces at -/+ width / 2, outer faces a finger thickness beyond.
     assert upper[left, 1] == pytest.approx(-width / 2)
     assert lower[left, 1] == pytest.approx(-width / 2 - g.finger_thickness)
@@ -31,7 +37,9 @@ def test_grasp_frame_convention_fingers_on_y_tips_at_depth():
     assert upper[palm, 0] == pytest.approx(depth - g.finger_length)
     assert lower[palm, 0] == pytest.approx(depth - g.finger_length - g.palm_thickness)
     # Finger width along z, centred.
-    assert lower[left, 2] == pytest.approx(-g.finger_width / 2) and upper[left, 2] == pytest.approx(g.finger_width / 2)
+    assert lower[left, 2] == pytest.approx(-g.finger_width / 2) and upper[left, 2] == pytest.approx(
+        g.finger_width / 2
+    )
 
 
 def test_graspnet_preset_keeps_the_palm_two_centimetres_behind_the_centre():
@@ -64,14 +72,18 @@ def test_box_bounds_batched_shapes_and_dtype(dtype):
 
 def test_trimesh_boxes_match_the_torch_bounds():
     g = ParallelJawGripper()
-    lower, upper = g.box_bounds(torch.tensor(0.03, dtype=torch.float64), torch.tensor(0.01, dtype=torch.float64))
+    lower, upper = g.box_bounds(
+        torch.tensor(0.03, dtype=torch.float64), torch.tensor(0.01, dtype=torch.float64)
+    )
     for k, (box, transform) in enumerate(g.boxes(0.03, 0.01)):
         placed = box.copy().apply_transform(transform)
         np.testing.assert_allclose(placed.bounds[0], lower[k].numpy(), atol=1e-12)
         np.testing.assert_allclose(placed.bounds[1], upper[k].numpy(), atol=1e-12)
     mesh = g.mesh(0.03, 0.01)
     assert len(mesh.faces) == 3 * 12
-    np.testing.assert_allclose(mesh.bounds, [lower.min(0).values.numpy(), upper.max(0).values.numpy()], atol=1e-12)
+    np.testing.assert_allclose(
+        mesh.bounds, [lower.min(0).values.numpy(), upper.max(0).values.numpy()], atol=1e-12
+    )
 
 
 def test_box_corners_are_all_combinations_of_bounds():
@@ -96,7 +108,9 @@ def test_from_config_presets_mappings_and_overrides():
 
 
 def test_unknown_field_lists_the_valid_ones():
-    with pytest.raises(ValueError, match="unknown field.*finger_lenght.*valid fields.*finger_length"):
+    with pytest.raises(
+        ValueError, match="unknown field.*finger_lenght.*valid fields.*finger_length"
+    ):
         ParallelJawGripper.from_config({"finger_lenght": 0.05})
     with pytest.raises(ValueError, match="unknown preset 'robotiq'.*franka"):
         ParallelJawGripper.from_config("robotiq")
@@ -104,7 +118,12 @@ def test_unknown_field_lists_the_valid_ones():
 
 @pytest.mark.parametrize(
     "field, value",
-    [("max_width", -0.01), ("finger_length", 0.0), ("finger_width", float("nan")), ("palm_thickness", "thin")],
+    [
+        ("max_width", -0.01),
+        ("finger_length", 0.0),
+        ("finger_width", float("nan")),
+        ("palm_thickness", "thin"),
+    ],
 )
 def test_invalid_dimensions_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):

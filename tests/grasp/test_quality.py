@@ -91,7 +91,9 @@ def test_min_friction_is_symmetric_and_invariant_to_rigid_motions():
     u = (p2 - p1) / (p2 - p1).norm(dim=-1, keepdim=True)
     angle1 = torch.acos((-n1 * u).sum(-1).clamp(-1, 1))
     angle2 = torch.acos((n2 * u).sum(-1).clamp(-1, 1))
-    np.testing.assert_allclose(reference.numpy(), torch.tan(torch.maximum(angle1, angle2)).numpy(), rtol=1e-9)
+    np.testing.assert_allclose(
+        reference.numpy(), torch.tan(torch.maximum(angle1, angle2)).numpy(), rtol=1e-9
+    )
 
 
 def test_min_friction_broadcasts_batch_dimensions():
@@ -106,7 +108,10 @@ def test_min_friction_broadcasts_batch_dimensions():
 
 
 def test_min_friction_gradcheck():
-    p1, n1, p2, n2 = (torch.tensor(x, dtype=torch.float64, requires_grad=True) for x in _two_contacts(0.3, 0.5, seed=4))
+    p1, n1, p2, n2 = (
+        torch.tensor(x, dtype=torch.float64, requires_grad=True)
+        for x in _two_contacts(0.3, 0.5, seed=4)
+    )
     assert torch.autograd.gradcheck(min_friction, (p1, n1, p2, n2))
 
 
@@ -183,7 +188,14 @@ def test_box_squeezed_across_opposite_faces_holds():
     result = force_closure(points, normals, mu=0.2, soft_finger=True)
     assert result.holds.item() and result.reason == "force closure" and result.epsilon.item() > 0
     # Two flat pads, each touching at two points: four hard contacts hold too.
-    pads = np.array([[0.005, -half[1], 0.0], [-0.005, -half[1], 0.0], [0.005, half[1], 0.0], [-0.005, half[1], 0.0]])
+    pads = np.array(
+        [
+            [0.005, -half[1], 0.0],
+            [-0.005, -half[1], 0.0],
+            [0.005, half[1], 0.0],
+            [-0.005, half[1], 0.0],
+        ]
+    )
     pad_normals = np.repeat(normals, 2, axis=0)
     hard = force_closure(pads, pad_normals, mu=0.2, soft_finger=False, method="hull")
     assert hard.holds.item() and hard.rank.item() == 6
@@ -232,7 +244,10 @@ def test_epsilon_is_the_smallest_support_value():
     directions = rng.normal(size=(3000, 6))
     values = [support(d) for d in directions]
     assert min(values) >= result.epsilon.item() - 1e-9
-    best = min(minimize(support, directions[i], method="Nelder-Mead", options={"maxiter": 4000}).fun for i in np.argsort(values)[:8])
+    best = min(
+        minimize(support, directions[i], method="Nelder-Mead", options={"maxiter": 4000}).fun
+        for i in np.argsort(values)[:8]
+    )
     assert best == pytest.approx(result.epsilon.item(), rel=0.03)
 
 
@@ -250,7 +265,10 @@ def test_epsilon_is_rigid_invariant_and_grows_with_friction():
         for p, n in ((points, normals), (points @ R.T, normals @ R.T))
     ]
     assert fine[1] == pytest.approx(fine[0], rel=0.01)
-    eps = [force_closure(points, normals, mu, soft_finger=True).epsilon.item() for mu in (0.4, 0.6, 0.8, 1.2)]
+    eps = [
+        force_closure(points, normals, mu, soft_finger=True).epsilon.item()
+        for mu in (0.4, 0.6, 0.8, 1.2)
+    ]
     assert all(b > a for a, b in zip(eps, eps[1:]))
 
 
@@ -261,7 +279,11 @@ def test_force_closure_is_batched():
     result = force_closure(points, normals, 0.5, soft_finger=True)
     assert result.holds.shape == result.epsilon.shape == result.rank.shape == (2, 3)
     assert torch.all(result.holds)
-    assert len(result.reason) == 2 and len(result.reason[0]) == 3 and result.reason[1][2] == "force closure"
+    assert (
+        len(result.reason) == 2
+        and len(result.reason[0]) == 3
+        and result.reason[1][2] == "force closure"
+    )
     single = force_closure(points[1, 2], normals[1, 2], 0.5, soft_finger=True)
     assert single.epsilon.item() == pytest.approx(result.epsilon[1, 2].item())
 
@@ -271,7 +293,10 @@ def test_force_closure_is_batched():
     [
         ({"mu": 0.0}, "mu: expected a positive"),
         ({"mu": -0.3}, "mu: expected a positive"),
-        ({"normals": np.array([[0.0, -1.1, 0.0], [0.0, 1.0, 0.0]])}, "normals: expected unit normals"),
+        (
+            {"normals": np.array([[0.0, -1.1, 0.0], [0.0, 1.0, 0.0]])},
+            "normals: expected unit normals",
+        ),
         ({"normals": np.array([[0.0, -1.0, 0.0]])}, "normals: expected the shape of points"),
         ({"points": np.array([[np.inf, 0, 0], [0, 0.02, 0]])}, "points: contains NaN"),
         ({"num_edges": 2}, "num_edges"),
@@ -296,6 +321,10 @@ def test_friction_grid_and_graspnet_score():
     np.testing.assert_allclose(scores, [1.1, 0.9, 0.1, 0.0, 0.0])
     labels = friction_labels(np.array([0.1, 0.5, np.inf]))
     assert labels.shape == (3, 6)
-    assert labels[0].all() and labels[1].tolist() == [False, False, True, True, True, True] and not labels[2].any()
+    assert (
+        labels[0].all()
+        and labels[1].tolist() == [False, False, True, True, True, True]
+        and not labels[2].any()
+    )
     with pytest.raises(ValueError, match="mu_grid"):
         friction_labels(np.array([0.1]), [0.2, -0.4])

@@ -23,7 +23,9 @@ def test_all_hits_match_trimesh_intersector(sphere):
     hits = MeshRaycaster(sphere).all_hits(origins, directions)
     oracle = RayMeshIntersector(sphere)
     locations, ray_index, _ = oracle.intersects_location(origins, directions, multiple_hits=True)
-    assert np.array_equal(np.bincount(hits.ray, minlength=200), np.bincount(ray_index, minlength=200))
+    assert np.array_equal(
+        np.bincount(hits.ray, minlength=200), np.bincount(ray_index, minlength=200)
+    )
     unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
     for r in range(200):
         expected = np.sort(np.einsum("ij,j->i", locations[ray_index == r] - origins[r], unit[r]))
@@ -74,7 +76,9 @@ def test_contains_matches_trimesh():
 
 
 def test_bad_inputs():
-    with pytest.raises(ValueError, match="mesh: expected a trimesh.Trimesh with at least one triangle"):
+    with pytest.raises(
+        ValueError, match="mesh: expected a trimesh.Trimesh with at least one triangle"
+    ):
         MeshRaycaster(trimesh.Trimesh())
     caster = MeshRaycaster(trimesh.creation.box())
     with pytest.raises(ValueError, match="directions: expected non-zero"):

@@ -29,16 +29,23 @@ def test_candidates_are_valid_grasps(box_grasps):
     g = box_grasps
     assert len(g) == 300 and g.labelled
     R = g.poses[:, :3, :3]
-    np.testing.assert_allclose(R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+    np.testing.assert_allclose(
+        R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-9
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
     assert np.all(g.widths <= g.gripper.max_width + 1e-12) and np.all(g.widths > 0)
     assert set(np.unique(g.depths)) <= {0.01, 0.02, 0.03, 0.04}
     # Re-cast contacts sit on the surface and span at most the opening.
     found = np.isfinite(g.mu_min)
     assert found.mean() > 0.95
-    distance = trimesh.proximity.closest_point(trimesh.creation.box(extents=(0.04, 0.06, 0.03)), g.contacts[found].reshape(-1, 3))[1]
+    distance = trimesh.proximity.closest_point(
+        trimesh.creation.box(extents=(0.04, 0.06, 0.03)), g.contacts[found].reshape(-1, 3)
+    )[1]
     assert distance.max() < 1e-6
-    assert np.all(np.linalg.norm(g.contacts[found, 1] - g.contacts[found, 0], axis=1) <= g.widths[found] + 1e-9)
+    assert np.all(
+        np.linalg.norm(g.contacts[found, 1] - g.contacts[found, 0], axis=1)
+        <= g.widths[found] + 1e-9
+    )
 
 
 def test_box_grasps_across_parallel_faces_need_at_most_the_sampling_friction(box_grasps):
@@ -107,7 +114,10 @@ def test_graspnet_gripper_preset_is_accepted(box_target):
         ({"gripper": {"finger_lenght": 0.05}}, "unknown field"),
         ({"cone_friction": 0.0}, "cone_friction"),
         ({"plane": "table"}, "plane: unknown 'table'"),
-        ({"collision": "approximate"}, r"collision: unknown method 'approximate'.*\['exact', 'fast'\]"),
+        (
+            {"collision": "approximate"},
+            r"collision: unknown method 'approximate'.*\['exact', 'fast'\]",
+        ),
     ],
 )
 def test_bad_arguments(box_target, kwargs, match):

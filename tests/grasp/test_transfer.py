@@ -6,12 +6,19 @@ from scipy.spatial.transform import Rotation
 from posenet.assets.model import ObjectModel
 from posenet.grasp.evaluation import relabel_executed_grasps
 from posenet.grasp.synthesis import synthesize_grasps
-from posenet.grasp.transfer import category_grasps_to_camera, grasps_to_base, grasps_to_camera, pose_matrix
+from posenet.grasp.transfer import (
+    category_grasps_to_camera,
+    grasps_to_base,
+    grasps_to_camera,
+    pose_matrix,
+)
 
 
 @pytest.fixture(scope="module")
 def shape_and_grasps(asymmetric_mesh):
-    shape = ObjectModel(name="shape", obj_id=1, mesh=asymmetric_mesh.copy().apply_translation([0.01, -0.02, 0.005]))
+    shape = ObjectModel(
+        name="shape", obj_id=1, mesh=asymmetric_mesh.copy().apply_translation([0.01, -0.02, 0.005])
+    )
     return shape, synthesize_grasps(shape, 150, seed=0, plane=None)
 
 
@@ -24,7 +31,11 @@ def test_grasps_to_camera_applies_x_equals_R_p_plus_t(shape_and_grasps):
     composed = (rotation * Rotation.from_matrix(grasps.poses[:, :3, :3])).as_matrix()
     np.testing.assert_allclose(cam.poses[:, :3, :3], composed, atol=1e-12)
     found = np.isfinite(grasps.mu_min)
-    np.testing.assert_allclose(cam.contacts[found], rotation.apply(grasps.contacts[found].reshape(-1, 3)).reshape(-1, 2, 3) + t, atol=1e-12)
+    np.testing.assert_allclose(
+        cam.contacts[found],
+        rotation.apply(grasps.contacts[found].reshape(-1, 3)).reshape(-1, 2, 3) + t,
+        atol=1e-12,
+    )
     np.testing.assert_array_equal(cam.mu_min, grasps.mu_min)
     np.testing.assert_array_equal(cam.success(), grasps.success())
     np.testing.assert_array_equal(cam.widths, grasps.widths)
@@ -37,11 +48,18 @@ def test_grasps_to_base_composes_with_the_extrinsics(shape_and_grasps, random_po
     np.testing.assert_allclose(base.poses, T_base_cam @ T_cam_obj @ grasps.poses, atol=1e-12)
 
 
-def test_category_transfer_scales_positions_and_widths_not_the_gripper(shape_and_grasps, random_pose):
+def test_category_transfer_scales_positions_and_widths_not_the_gripper(
+    shape_and_grasps, random_pose
+):
     shape, grasps = shape_and_grasps
     for k in (0.8, 1.3):
         # The instance is the category shape scaled by k about its box centre, then shifted.
-        instance_mesh = shape.mesh.copy().apply_translation(-shape.center).apply_scale(k).apply_translation([0.02, 0.0, -0.01])
+        instance_mesh = (
+            shape.mesh.copy()
+            .apply_translation(-shape.center)
+            .apply_scale(k)
+            .apply_translation([0.02, 0.0, -0.01])
+        )
         instance = ObjectModel(name="instance", obj_id=2, mesh=instance_mesh)
         T = random_pose(3)
         scale, R, t_nocs = instance.nocs_pose(T[:3, :3], T[:3, 3])
@@ -49,15 +67,21 @@ def test_category_transfer_scales_positions_and_widths_not_the_gripper(shape_and
         cam, fits = category_grasps_to_camera(grasps, shape, scale, R, t_nocs)
         # The centre of each grasp is the corresponding instance point, posed.
         instance_points = k * (grasps.centers - shape.center) + instance.center
-        np.testing.assert_allclose(cam.centers, instance_points @ T[:3, :3].T + T[:3, 3], atol=1e-12)
-        np.testing.assert_allclose(cam.poses[:, :3, :3], T[:3, :3] @ grasps.poses[:, :3, :3], atol=1e-12)
+        np.testing.assert_allclose(
+            cam.centers, instance_points @ T[:3, :3].T + T[:3, 3], atol=1e-12
+        )
+        np.testing.assert_allclose(
+            cam.poses[:, :3, :3], T[:3, :3] @ grasps.poses[:, :3, :3], atol=1e-12
+        )
         np.testing.assert_allclose(cam.widths, k * grasps.widths)
         np.testing.assert_array_equal(cam.depths, grasps.depths)
         np.testing.assert_array_equal(fits, k * grasps.widths <= grasps.gripper.max_width)
         assert not cam.labelled
         # Friction angles survive a uniform scaling: re-cast on the instance, mu_min is kept.
         relabelled = relabel_executed_grasps(instance, cam, T, collision="fast")
-        same = np.isclose(relabelled.mu_min, grasps.mu_min, rtol=1e-6) | (np.isinf(relabelled.mu_min) & np.isinf(grasps.mu_min))
+        same = np.isclose(relabelled.mu_min, grasps.mu_min, rtol=1e-6) | (
+            np.isinf(relabelled.mu_min) & np.isinf(grasps.mu_min)
+        )
         assert same.all()
     assert not fits.all()
 
