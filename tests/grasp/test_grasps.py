@@ -80,18 +80,8 @@ def test_save_load_round_trip_is_exact_and_atomic(tmp_path):
     path = grasps.save(tmp_path / "sub" / "obj.npz")
     assert sorted(p.name for p in path.parent.iterdir()) == ["obj.npz"]
     loaded = Grasps.load(path)
-    for name in (
-        "poses",
-        "widths",
-        "depths",
-        "mu_min",
-        "collision_object",
-        "collision_plane",
-        "empty",
-        "contacts",
-        "contact_normals",
-    ):
-        np.testing.assert_array_equal(getattr(loaded, name), getattr(grasps, name))
+    for name, values in _fields(grasps).items():
+        np.testing.assert_array_equal(getattr(loaded, name), values)
     assert loaded.gripper == grasps.gripper
     with np.load(path) as data:
         assert str(data["format"]) == FORMAT_VERSION
