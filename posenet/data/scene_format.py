@@ -7,7 +7,7 @@ Layout::
                                       num_scenes, camera, per-scene split list
     root/models/models.json           one entry per object (name, obj_id, category, split, params,
                                       symmetry, center, extents, diagonal, diameter, file)
-    root/models/<name>.ply            binary PLY mesh in metres, object frame
+    root/models/<name>.ply            binary PLY mesh (float32 vertices) in metres, object frame
     root/scenes/{scene:06d}/rgb.png   8-bit RGB
     root/scenes/{scene:06d}/labels.npz
     root/scenes/{scene:06d}/meta.json K, image size, split, per-object labels
@@ -62,6 +62,7 @@ __all__ = [
     "complete_scenes",
     "is_native_dataset",
     "read_dataset_info",
+    "read_json",
     "read_models",
     "read_npz",
     "read_rgb",
@@ -71,8 +72,10 @@ __all__ = [
     "write_dataset_info",
     "write_json",
     "write_models",
+    "write_png",
     "write_npz",
     "write_scene",
+    "write_text",
 ]
 
 FORMAT_NAME = "posenet-scenes"
@@ -91,15 +94,22 @@ def _temporary(path: Path) -> Path:
     return path.with_name(f"{_TMP_PREFIX}{path.name}-{os.getpid()}")
 
 
-def write_json(path: str | Path, payload: Any) -> None:
-    """Write ``payload`` as JSON (sorted keys, 1-space indent) atomically."""
+def write_text(path: str | Path, text: str) -> None:
+    """Write a text file atomically (temporary name in the same directory, then rename)."""
     path = Path(path)
     tmp = _temporary(path)
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    tmp.write_text(text)
     os.replace(tmp, path)
 
 
-def _read_json(path: Path) -> Any:
+def write_json(path: str | Path, payload: Any) -> None:
+    """Write ``payload`` as JSON (sorted keys, 1-space indent) atomically."""
+    write_text(path, json.dumps(payload, indent=1, sort_keys=True, allow_nan=False) + "\n")
+
+
+def read_json(path: str | Path) -> Any:
+    """A JSON file; raises :class:`SceneFormatError` naming a missing or unreadable file."""
+    path = Path(path)
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:
@@ -156,20 +166,32 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def _write_png(path: Path, image: np.ndarray, compression: int) -> None:
+def write_png(path: str | Path, image: np.ndarray, compression: int = 1) -> None:
+    """Write an image as PNG atomically (8-bit gray/BGR or 16-bit gray, as ``cv2.imwrite``).
+
+    Args:
+        path: target file.
+        image: (H, W) or (H, W, 3) array, channels in OpenCV's BGR order.
+        compression: zlib level 0-9.
+    """
+    path = Path(path)
     # The "sub" filter with run-length matching encodes rendered images about twice as fast as
     # libpng's adaptive default, and smaller.
     params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
               cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
-    ok, data = cv2.imencode(".png", image, params)
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(image), params)
     if not ok:
         raise SceneFormatError(f"{path}: PNG encoding failed")
-    path.write_bytes(data.tobytes())
+    tmp = _temporary(path)
+    tmp.write_bytes(data.tobytes())
+    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------------------- models
 def write_models(models_dir: str | Path, models: Sequence[ObjectModel]) -> None:
-    """Write meshes (binary PLY, metres) and ``models.json``; ``models.json`` is written last.
+    """Write meshes (binary PLY, float32 vertices, metres) and ``models.json``, which is written
+    last. The generator renders the meshes read back from these files, so labels and
+    ``models.json`` describe exactly the stored geometry.
 
     Args:
         models_dir: target folder (created).
@@ -212,7 +234,7 @@ def write_models(models_dir: str | Path, models: Sequence[ObjectModel]) -> None:
 def read_models(models_dir: str | Path) -> dict[int, ObjectModel]:
     """Load ``models.json`` and the meshes it names: obj_id -> :class:`ObjectModel`."""
     models_dir = Path(models_dir)
-    index = _read_json(models_dir / "models.json")
+    index = read_json(models_dir / "models.json")
     models: dict[int, ObjectModel] = {}
     try:
         entries = index["models"]
@@ -256,7 +278,7 @@ def is_native_dataset(root: str | Path) -> bool:
 def read_dataset_info(root: str | Path) -> dict[str, Any]:
     """``root/dataset.json``, checked for the format name and a supported version."""
     path = Path(root) / "dataset.json"
-    info = _read_json(path)
+    info = read_json(path)
     if not isinstance(info, dict) or info.get("format") != FORMAT_NAME:
         raise SceneFormatError(f"{path}: not a {FORMAT_NAME} dataset (format {info.get('format')!r})")
     if int(info.get("version", -1)) > FORMAT_VERSION:
@@ -314,7 +336,7 @@ def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabe
         shutil.rmtree(tmp)
     tmp.mkdir()
     H, W = labels.mask.shape
-    _write_png(tmp / "rgb.png", np.ascontiguousarray(rgb[..., ::-1]), png_compression)
+    write_png(tmp / "rgb.png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), png_compression)
     arrays = {"depth": labels.depth.astype(np.float32)}
     noisy = labels.depth_clean is not labels.depth
     if noisy:
@@ -344,4 +366,4 @@ def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabe
 
 def read_scene_meta(directory: str | Path) -> dict[str, Any]:
     """A scene's ``meta.json``."""
-    return _read_json(Path(directory) / "meta.json")
+    return read_json(Path(directory) / "meta.json")

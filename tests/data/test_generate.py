@@ -1,0 +1,122 @@
+"""The generator: same bytes whatever the worker count, resume, bad inputs, command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import trimesh
+
+from posenet.data.generate import generate_dataset, load_dataset_config
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _small(tiny_config):
+    return tiny_config(image_size=[48, 64], camera={"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
+                       scene={"min_visible_pixels": 5, "num_objects": [2, 3]},
+                       models={"source": "procedural", "categories": ["mug", "can", "camera"],
+                               "train_instances": 1, "test_instances": 1})
+
+
+def test_same_bytes_for_one_and_two_workers(tmp_path, tiny_config):
+    config = _small(tiny_config)
+    one = generate_dataset(config, tmp_path / "one", num_scenes=3, seed=7, workers=1, progress=False)
+    two = generate_dataset(config, tmp_path / "two", num_scenes=3, seed=7, workers=2, progress=False)
+    a, b = _files(one), _files(two)
+    assert sorted(a) == sorted(b) and any(k.endswith("labels.npz") for k in a)
+    assert a == b
+    other = generate_dataset(config, tmp_path / "other", num_scenes=1, seed=8, progress=False)
+    assert (other / "scenes/000000/rgb.png").read_bytes() != a["scenes/000000/rgb.png"]
+
+
+def test_resume_replaces_an_interrupted_scene_and_extends(tmp_path, tiny_config):
+    config = _small(tiny_config)
+    reference = _files(generate_dataset(config, tmp_path / "ref", num_scenes=4, seed=1, progress=False))
+    root = tmp_path / "run"
+    generate_dataset(config, root, num_scenes=2, seed=1, progress=False)
+    # An interrupted write of scene 2: a temporary directory with a partial file.
+    partial = root / "scenes" / ".tmp-000002-12345"
+    partial.mkdir()
+    (partial / "rgb.png").write_bytes(b"half a png")
+    done = (root / "scenes" / "000000" / "meta.json").stat().st_mtime_ns
+    generate_dataset(config, root, num_scenes=4, seed=1, progress=False)
+    assert not partial.exists()
+    assert (root / "scenes" / "000000" / "meta.json").stat().st_mtime_ns == done  # not re-rendered
+    assert _files(root) == reference
+
+
+def test_resume_after_killing_the_command_line(tmp_path, tiny_config):
+    config = _small(tiny_config)
+    config_dir = tmp_path / "configs" / "dataset"
+    shutil.copytree(REPO / "configs", tmp_path / "configs")
+    (config_dir / "small.yaml").write_text(json.dumps(config))
+    root = tmp_path / "killed"
+    command = [sys.executable, "-m", "posenet.data.generate", "dataset=small", "num_scenes=20", f"output_dir={root}",
+               "seed=3", "workers=1", "progress=false", f"hydra.searchpath=[file://{tmp_path / 'configs'}]"]
+    process = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and process.poll() is None:
+            if len(list((root / "scenes").glob("0*"))) >= 2:
+                break
+            time.sleep(0.05)
+        assert process.poll() is None, process.stderr.read().decode()
+        process.kill()
+    finally:
+        process.wait()
+    finished = sorted(p.name for p in (root / "scenes").iterdir() if not p.name.startswith("."))
+    assert 2 <= len(finished) < 20
+    generate_dataset(config, root, num_scenes=20, seed=3, progress=False)
+    reference = generate_dataset(config, tmp_path / "ref", num_scenes=20, seed=3, progress=False)
+    assert _files(root) == _files(reference)  # no scene lost, corrupt or different
+    assert not (tmp_path / "outputs").exists()  # Hydra wrote nothing of its own
+
+
+def test_bad_inputs_give_clear_errors(tmp_path, tiny_config):
+    config = _small(tiny_config)
+    with pytest.raises(ValueError, match="num_scenes"):
+        generate_dataset(config, tmp_path / "a", num_scenes=0)
+    with pytest.raises(ValueError, match="workers"):
+        generate_dataset(config, tmp_path / "a", num_scenes=1, workers=0)
+    bad = tiny_config(models={"source": "procedural", "categories": ["mug", "teapot"]})
+    with pytest.raises(ValueError, match=r"models.categories.*teapot.*bottle"):
+        generate_dataset(bad, tmp_path / "b", num_scenes=1)
+    meshes = tiny_config(models={"source": "mesh_folder", "mesh_dir": str(tmp_path / "nowhere")})
+    with pytest.raises(ValueError, match="models.mesh_dir.*nowhere"):
+        generate_dataset(meshes, tmp_path / "c", num_scenes=1)
+    with pytest.raises(ValueError, match="mesh_dir=<folder>"):
+        generate_dataset(load_dataset_config("meshes"), tmp_path / "c", num_scenes=1)
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box().export(folder / "good.obj")
+    (folder / "empty.obj").write_text("# no geometry\n")
+    empty = tiny_config(models={"source": "mesh_folder", "mesh_dir": str(folder)})
+    with pytest.raises(ValueError, match="empty.obj"):
+        generate_dataset(empty, tmp_path / "d", num_scenes=1)
+    with pytest.raises(ValueError, match="scene: unknown keys.*cameraa"):
+        generate_dataset(tiny_config(scene={"cameraa": 1}), tmp_path / "e", num_scenes=1)
+    generate_dataset(config, tmp_path / "f", num_scenes=1, seed=0, progress=False)
+    with pytest.raises(ValueError, match="another config or seed"):
+        generate_dataset(config, tmp_path / "f", num_scenes=1, seed=1, progress=False)
+
+
+def test_dataset_configs_load():
+    nocs = load_dataset_config("nocs")
+    assert nocs["models"]["categories"] == ["bottle", "bowl", "camera", "can", "laptop", "mug"]
+    assert nocs["image_size"] == [480, 640] and nocs["scene"]["num_objects"] == [3, 6]
+    assert load_dataset_config("instance")["scene"]["layout"] == "random"
+    assert load_dataset_config("meshes", mesh_dir="/data/m")["models"]["mesh_dir"] == "/data/m"
+    with pytest.raises(ValueError, match="available"):
+        load_dataset_config("imagenet")
