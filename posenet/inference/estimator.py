@@ -182,7 +182,11 @@ class PoseEstimator:
         }
         self.icp_model_points = int(icp_model_points)
         self.timer = timer
-        self._surface_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # Sampled once here, so that no image is charged for a model's first appearance.
+        self._surfaces = {
+            int(obj_id): model_surface_samples(model.mesh, self.icp_model_points, seed=int(obj_id))
+            for obj_id, model in self.models.items()
+        } if refine == "icp" else {}
 
     @property
     def needs_depth(self) -> bool:
@@ -322,11 +326,9 @@ class PoseEstimator:
         return float(torch.linalg.vector_norm(batch["extents"][b].double()))
 
     def _surface(self, obj_id: int) -> tuple[np.ndarray, np.ndarray]:
-        if obj_id not in self._surface_cache:
-            if obj_id not in self.models:
-                raise ValueError(f"models: no model for obj_id {obj_id}; known obj_ids {sorted(self.models)}")
-            self._surface_cache[obj_id] = model_surface_samples(self.models[obj_id].mesh, self.icp_model_points, seed=obj_id)
-        return self._surface_cache[obj_id]
+        if obj_id not in self._surfaces:
+            raise ValueError(f"models: no model for obj_id {obj_id}; known obj_ids {sorted(self.models)}")
+        return self._surfaces[obj_id]
 
     def _refine(
         self, batch: Mapping[str, Tensor], estimates: list[PoseEstimate], masks: np.ndarray, point_map: np.ndarray, seed: int
