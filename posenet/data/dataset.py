@@ -15,6 +15,8 @@ Items are dicts of numpy arrays and plain values::
                  bbox_visib, bbox_obj (x, y, w, h)
     scene_id     int (BOP: the BOP scene id, with im_id alongside)
     split        "train" / "val" / "test"
+    table_normal (3,) float64 upward normal of the support plane in the camera frame, or None
+                 (random layouts, BOP scenes)
 
 Convention:
     ``nocs = (coords - center) / scale + 0.5`` per instance, with ``center`` the object's
@@ -183,4 +185,6 @@ class SceneDataset(Dataset):
             "objects": objects,
             "scene_id": int(meta["scene_id"]),
             "split": meta["split"],
+            "table_normal": None if meta.get("table_normal") is None
+            else np.asarray(meta["table_normal"], dtype=np.float64),
         }
