@@ -204,7 +204,8 @@ def run_inference(cfg: DictConfig, run: DictConfig, model, scenes, count: int, k
             model_points=1, labels=False,
         )
         targets = {target.instance_id for target in image.targets}
-        return [crops[k] for k in range(len(crops)) if int(crops[k]["instance_id"]) in targets]
+        items = (crops[k] for k in range(len(crops)))
+        return [crop_item for crop_item in items if int(crop_item["instance_id"]) in targets]
 
     images, estimates, records, rgb = [], [], [], {}
     warm = False

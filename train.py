@@ -23,9 +23,11 @@ from omegaconf import DictConfig
 
 def _instantiate(node: DictConfig, **kwargs: Any) -> Any:
     # Hydra wraps errors raised by constructors; a ValueError of ours already names the argument,
-    # what was expected and what was given, so it is raised as it is.
+    # what was expected and what was given, so it is raised as it is. Arguments are converted to
+    # plain lists and dicts: checkpoints then hold no OmegaConf objects and load with
+    # torch.load(weights_only=True).
     try:
-        return hydra.utils.instantiate(node, **kwargs)
+        return hydra.utils.instantiate(node, _convert_="all", **kwargs)
     except InstantiationException as error:
         if isinstance(error.__cause__, ValueError):
             raise error.__cause__ from None
@@ -54,7 +56,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     Returns:
         ``{"metrics": {name: float}, "checkpoint": path of last.ckpt or None,
-        "output_dir": the run directory, "global_step": steps done}``.
+        "output_dir": the run directory, "global_step": steps done, "model", "datamodule",
+        "trainer"}``.
     """
     import lightning.pytorch as pl
     import torch
@@ -77,12 +80,13 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
     trainer = _instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
 
+    metrics: dict[str, float] = {}
     if cfg.train:
         trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+        metrics.update({name: float(value) for name, value in trainer.callback_metrics.items()})
     if cfg.test:
         trainer.test(model, datamodule=datamodule)
-
-    metrics = {name: float(value) for name, value in trainer.callback_metrics.items()}
+        metrics.update({name: float(value) for name, value in trainer.callback_metrics.items()})
     checkpoint = trainer.checkpoint_callback.last_model_path if trainer.checkpoint_callback else ""
     if checkpoint:
         # Printed, not logged: scripts read it from stdout whatever the logging settings.
@@ -92,6 +96,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "checkpoint": checkpoint or None,
         "output_dir": output_dir,
         "global_step": trainer.global_step,
+        "model": model,
+        "datamodule": datamodule,
+        "trainer": trainer,
     }
 
 

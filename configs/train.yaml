@@ -12,13 +12,18 @@ defaults:
   - hydra: default
   - experiment: null
   - debug: null
+  # The data part of a debug mode, per data config (data_debug/<data>_<debug>.yaml), since a
+  # tiny dataset is spelled differently for crops of rendered scenes and for rotations.
+  - optional data_debug: ${data}_${debug}
 
 # Name of the task: it names the run directory and the ablation report refuses to mix names.
 name: nocs
 seed: 0
-# Intra-op threads of torch (null: torch's default, one per core). Small models train faster
-# on one thread, and a run sharing its cores with others loses less to thread contention.
-torch_threads: null
+# Intra-op threads of torch. One thread for the model and data.num_workers loader processes
+# suit a 2-core machine: more busy threads than cores make torch's threads wait on each other
+# (measured here: 30 ms vs 2.2 s per step on a loaded 2-core machine). On a larger CPU raise
+# it, or set null for torch's default (one per core).
+torch_threads: 1
 # A checkpoint to resume from (a run's checkpoints/last.ckpt): the step count continues.
 ckpt_path: null
 # Fit, then evaluate the final weights on the test split.

@@ -1,39 +1,24 @@
-"""Fixtures of the training tests: composing configs/train.yaml in-process, the train() entry of
-train.py, and a tiny rendered dataset generated once per test session and shared by the xdist
-workers through the session's base temporary directory."""
+"""Fixtures of the training tests: the train() entry of train.py, scene items built from arrays,
+and tiny rendered datasets generated once per test session and shared by the xdist workers
+through the session's base temporary directory (helpers in tests/training_setup.py)."""
 
 from __future__ import annotations
 
 import importlib.util
 import os
-from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
 import pytest
-from omegaconf import DictConfig
+import torch
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = REPO_ROOT / "configs"
+from training_setup import REPO_ROOT, TINY_DATASETS, FakeScenes, smoke_generate_config
 
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-
-def compose_train_config(
-    overrides: Sequence[str], output_dir: Path, data_dir: Path | None = None
-) -> DictConfig:
-    """configs/train.yaml composed with ``overrides``, writing into ``output_dir``.
-
-    Progress bars are off and runs log to CSV only, to keep test output short.
-    """
-    from hydra import compose, initialize_config_dir
-
-    fixed = [f"paths.root_dir={REPO_ROOT}", f"paths.output_dir={output_dir}"]
-    if data_dir is not None:
-        fixed.append(f"paths.data_dir={data_dir}")
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("train", overrides=[*overrides, *fixed, "~callbacks.progress_bar"])
+# pytest -n 2 runs one worker per core: a second torch thread per worker only makes the threads
+# of the two workers wait on each other.
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
@@ -45,66 +30,32 @@ def train_module() -> ModuleType:
     return module
 
 
-class FakeScenes:
-    """Scene items with the SceneDataset contract, built from arrays (no rendering).
-
-    Each scene holds two objects: rectangles of pixels on a tilted plane, with exact labels
-    (coords = R^T (x - t) of the back-projected depth, NOCS from the model's box), random
-    colours, a shared 0.1 x 0.08 x 0.06 m box model per obj_id and random poses.
-    """
-
-    def __init__(self, num_scenes: int = 3, size: tuple[int, int] = (120, 160), seed: int = 0) -> None:
-        import numpy as np
-        import trimesh
-        from scipy.spatial.transform import Rotation
-
-        from posenet.assets.model import ObjectModel
-        from posenet.geometry.camera import depth_to_point_map
-        from posenet.geometry.symmetry import Symmetry
-
-        H, W = size
-        self.K = np.array([[150.0, 0.0, (W - 1) / 2], [0.0, 150.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
-        self.models = {
-            1: ObjectModel("box_a", 1, trimesh.creation.box((0.1, 0.08, 0.06)), category="laptop"),
-            2: ObjectModel("can_b", 2, trimesh.creation.cylinder(0.03, 0.1, sections=32), category="can",
-                           symmetry=Symmetry.about_axis((0.0, 0.0, 1.0))),
-        }
-        rng = np.random.default_rng(seed)
-        self.items = []
-        for scene in range(num_scenes):
-            v, u = np.mgrid[0:H, 0:W]
-            depth = (0.6 + 0.001 * u + 0.0005 * v).astype(np.float32)
-            points = depth_to_point_map(depth, self.K)
-            mask = np.zeros((H, W), dtype=np.uint8)
-            coords = np.zeros((H, W, 3), dtype=np.float32)
-            rgb = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
-            objects = []
-            for instance, (obj_id, (x, y, w, h)) in enumerate([(1, (20, 15, 40, 30)), (2, (90, 50, 30, 45))], 1):
-                x, y = x + int(rng.integers(0, 10)), y + int(rng.integers(0, 10))
-                mask[y : y + h, x : x + w] = instance
-                R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
-                t = points[y + h // 2, x + w // 2].astype(np.float64)
-                coords[y : y + h, x : x + w] = (points[y : y + h, x : x + w] - t) @ R
-                model = self.models[obj_id]
-                objects.append({
-                    "instance_id": instance, "category": model.category, "obj_id": obj_id, "name": model.name,
-                    "R": R, "t": t, "scale": model.diagonal, "size": model.extents, "center": model.center,
-                    "symmetry": model.symmetry, "handle_visible": None, "visib_fract": 0.9,
-                    "bbox_visib": [x, y, w, h], "bbox_obj": [x, y, w, h],
-                })
-            nocs = np.zeros_like(coords)
-            self.items.append({
-                "rgb": rgb, "depth": depth, "mask": mask, "coords": coords, "nocs": nocs, "K": self.K,
-                "objects": objects, "scene_id": scene,
-            })
-
-    def __len__(self) -> int:
-        return len(self.items)
-
-    def __getitem__(self, index: int) -> dict:
-        return self.items[index]
-
-
 @pytest.fixture
 def fake_scenes() -> FakeScenes:
     return FakeScenes()
+
+
+@pytest.fixture(scope="session")
+def tiny_datasets(tmp_path_factory) -> dict[str, Path]:
+    """Tiny rendered datasets ("nocs": category level, "instance": instance level), generated once
+    per session: xdist workers share them through the session's base temporary directory and a
+    file lock, and reuse them when they exist."""
+    from filelock import FileLock
+
+    from posenet.data import SceneDataset, generate_dataset
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    root = shared / "posenet_tiny_datasets"
+    root.mkdir(exist_ok=True)
+    paths = {}
+    with FileLock(str(root / ".lock")):
+        for name, experiment in TINY_DATASETS.items():
+            path = root / name
+            try:
+                SceneDataset(path)
+            except ValueError:  # missing or unfinished: the generator creates or completes it
+                generate = smoke_generate_config(experiment)
+                generate_dataset(generate.dataset, path, int(generate.num_scenes), seed=0, workers=1, progress=False)
+            paths[name] = path
+    return paths

@@ -1,7 +1,8 @@
-# checkpoints/last.ckpt in the run directory (resume with ckpt_path=...), the learning rate in
-# the logs and a progress bar.
+# checkpoints/last.ckpt in the run directory (resume with ckpt_path=...), refreshed every
+# last_every_n_train_steps steps, at the end and on an interruption; the best checkpoint by
+# `monitor` when an experiment names one; the learning rate in the logs; a progress bar.
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: posenet.models.checkpointing.LastStepCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
   filename: step_{step:07d}
   auto_insert_metric_name: false
@@ -9,6 +10,8 @@ model_checkpoint:
   mode: min
   save_top_k: 1
   save_last: true
+  last_every_n_train_steps: 200
+  save_on_exception: true
   every_n_train_steps: null
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor

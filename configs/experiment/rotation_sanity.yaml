@@ -10,8 +10,6 @@ defaults:
   - override /model: rotation_autoencoder
 
 name: rotation_sanity
-# A 128-wide MLP gains nothing from intra-op threads; one thread avoids their contention.
-torch_threads: 1
 
 trainer:
   max_steps: 5000

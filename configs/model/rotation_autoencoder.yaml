@@ -5,8 +5,9 @@ rotation: rot6d
 loss: chordal
 hidden: [128, 128, 128]
 negative_slope: 0.01
-optimizer: adam
-lr: 1.0e-3
-weight_decay: 0.0
-scheduler: cosine
-warmup_steps: 0
+optimization:
+  optimizer: adam
+  lr: 1.0e-3
+  weight_decay: 0.0
+  scheduler: cosine
+  warmup_steps: 0

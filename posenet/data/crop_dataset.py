@@ -28,7 +28,7 @@ Items are dicts of tensors::
     symmetry_axis       (3,) float32, continuous symmetry axis for scoring (0 for none)
     symmetry_rotations  (K, 3, 3) float32, identity + discrete symmetry rotations
     symmetry_transforms (M, 4, 4) float32, symmetry transforms for the losses (identity first)
-    scene_index, instance_id  () int64
+    scene_id, instance_id, obj_id  () int64, the item's scene and object
 
 Indexing with an int gives the unjittered, unaugmented crop (evaluation); with an ``(index,
 seed)`` pair (what :class:`posenet.data.datamodule.MixtureSampler` yields) the crop is jittered
@@ -207,11 +207,11 @@ class ObjectCropDataset(Dataset):
                 coords = warp_crop(np.asarray(item["coords"], dtype=np.float32), box, label_size, nearest=True)
                 points = warp_crop(points_image, box, label_size, nearest=True)
             rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
-            target = self._target(obj, K, index)
+            target = self._target(obj, K, int(item.get("scene_id", index)))
             regions.append(_Region(box, nominal, bbox, rgb, mask, coords, points, target))
         return regions
 
-    def _target(self, obj: dict, K: np.ndarray, scene_index: int) -> dict[str, Tensor]:
+    def _target(self, obj: dict, K: np.ndarray, scene_id: int) -> dict[str, Tensor]:
         symmetry: Symmetry = obj.get("symmetry") or Symmetry.none()
         axis = symmetry.axis if symmetry.axis is not None else np.zeros(3)
         if obj.get("category") == "mug" and obj.get("handle_visible") is False:
@@ -228,7 +228,7 @@ class ObjectCropDataset(Dataset):
             "symmetry_axis": torch.as_tensor(axis, dtype=f32),
             "symmetry_rotations": torch.as_tensor(symmetry.rotation_candidates(), dtype=f32),
             "symmetry_transforms": torch.as_tensor(symmetry.transforms(self.symmetry_steps), dtype=f32),
-            "scene_index": torch.tensor(scene_index, dtype=torch.int64),
+            "scene_id": torch.tensor(scene_id, dtype=torch.int64),
             "instance_id": torch.tensor(int(obj["instance_id"]), dtype=torch.int64),
             "obj_id": torch.tensor(int(obj["obj_id"]), dtype=torch.int64),
         }

@@ -33,12 +33,12 @@ from typing import Any
 
 import lightning.pytorch as pl
 import numpy as np
-from torch.utils.data import ConcatDataset, DataLoader, Sampler
+from torch.utils.data import DataLoader, Dataset, Sampler
 
 from posenet.data.augmentation import ColorAugmentation
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 
-__all__ = ["MixtureSampler", "PoseDataModule"]
+__all__ = ["CropConcat", "MixtureSampler", "PoseDataModule"]
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +98,26 @@ class MixtureSampler(Sampler):
             indices[picks] = self.offsets[source] + order
         seeds = rng.integers(0, 2**63 - 1, size=self.num_samples)
         return iter([(int(i), int(s)) for i, s in zip(indices, seeds)])
+
+
+class CropConcat(Dataset):
+    """Several crop datasets as one, indexed by int or by the ``(index, seed)`` pairs of
+    :class:`MixtureSampler` (torch's ConcatDataset accepts ints only)."""
+
+    def __init__(self, datasets: Sequence[Dataset]) -> None:
+        self.datasets = list(datasets)
+        self.offsets = np.cumsum([0] + [len(d) for d in self.datasets])
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def __getitem__(self, key: int | tuple[int, int]) -> Any:
+        index = key if isinstance(key, (int, np.integer)) else key[0]
+        if not 0 <= index < len(self):
+            raise IndexError(f"index: expected 0 <= index < {len(self)}, got {index}")
+        source = int(np.searchsorted(self.offsets, index, side="right")) - 1
+        local = int(index - self.offsets[source])
+        return self.datasets[source][local if isinstance(key, (int, np.integer)) else (local, key[1])]
 
 
 class PoseDataModule(pl.LightningDataModule):
@@ -226,7 +246,7 @@ class PoseDataModule(pl.LightningDataModule):
     # ------------------------------------------------------------------ loaders
     def _loader(self, datasets: list[ObjectCropDataset], batch_size: int, sampler: Sampler | None) -> DataLoader:
         return DataLoader(
-            ConcatDataset(datasets),
+            CropConcat(datasets),
             batch_size=batch_size,
             sampler=sampler,
             shuffle=False,

@@ -11,7 +11,8 @@ evaluation of a dataset uses the same grasps. The default folder is the dataset'
 ``models/grasps``, where the annotation tool writes for folder sources.
 
 :func:`top_grasps` ranks a model's grasps once, in the CAD frame: those that hold at the largest
-friction of the grid and are free of collisions with the object and not empty, by GraspNet's score
+friction of the grid and are free of collisions with the object (and, for objects standing on a
+table, with the plane under the upright model) and not empty, by GraspNet's score
 ``1.1 - mu_min``, after GraspNet's NMS (3 cm, 30 deg); :func:`plan_grasps` moves them through an
 estimate: the rigid pose (instance level) or the similarity pose with the grasps of a
 category-level shape (:func:`posenet.grasp.transfer.category_grasps_to_camera`).
@@ -122,12 +123,15 @@ class GraspLibrary:
         return grasps
 
 
-def top_grasps(grasps: Grasps, k: int) -> Grasps:
+def top_grasps(grasps: Grasps, k: int, use_plane: bool = False) -> Grasps:
     """The best ``k`` grasps of a model in its CAD frame (see the module docstring).
 
     Args:
         grasps: labelled CAD-frame grasps.
         k: how many, >= 1.
+        use_plane: also require no collision with the labels' support plane (the plane under the
+            model standing upright, y up): for objects standing on a table; off for objects
+            without a support, or in arbitrary orientations.
 
     Returns:
         at most ``k`` grasps, best first.
@@ -136,7 +140,7 @@ def top_grasps(grasps: Grasps, k: int) -> Grasps:
         raise ValueError(f"k: expected a positive integer, got {k!r}")
     if not grasps.labelled:
         raise ValueError("grasps: expected labelled grasps, got unlabelled ones")
-    holding = grasps.success([max(FRICTION_GRID)], use_plane=False)[:, 0]
+    holding = grasps.success([max(FRICTION_GRID)], use_plane=use_plane)[:, 0]
     candidates = grasps[np.flatnonzero(holding)]
     if len(candidates) == 0:
         return candidates

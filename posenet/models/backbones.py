@@ -31,7 +31,7 @@ __all__ = [
 ENCODERS = ("resnet18", "resnet34", "small")
 
 
-def _load_state_dict(module: nn.Module, weights_path: str | os.PathLike, strict_keys: bool) -> None:
+def _load_state_dict(module: nn.Module, weights_path: str | os.PathLike) -> None:
     path = Path(weights_path)
     if not path.is_file():
         raise ValueError(f"weights_path: no weights file at {path}")
@@ -43,10 +43,11 @@ def _load_state_dict(module: nn.Module, weights_path: str | os.PathLike, strict_
         state = state["state_dict"]
     if not isinstance(state, dict):
         raise ValueError(f"weights_path: expected a state_dict in {path}, got {type(state).__name__}")
-    # The classifier of an ImageNet checkpoint has no counterpart in an encoder.
+    # The classifier is dropped from the encoder: its weights are neither needed nor required.
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
     missing, unexpected = module.load_state_dict(state, strict=False)
-    if strict_keys and (missing or unexpected):
+    missing = [k for k in missing if not k.startswith("fc.")]
+    if missing or unexpected:
         raise ValueError(
             f"weights_path: {path} does not fit the network: missing keys {missing[:5]}, "
             f"unexpected keys {unexpected[:5]}"
@@ -77,7 +78,7 @@ class ResNetEncoder(nn.Module):
             raise ValueError(f"depth: expected one of {sorted(builders)}, got {depth}")
         network = builders[depth](weights=None)
         if weights_path is not None:
-            _load_state_dict(network, weights_path, strict_keys=True)
+            _load_state_dict(network, weights_path)
         if in_channels != 3:
             network.conv1 = nn.Conv2d(in_channels, 64, kernel_size=7, stride=2, padding=3, bias=False)
         self.stem = nn.Sequential(network.conv1, network.bn1, network.relu)

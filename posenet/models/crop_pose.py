@@ -26,6 +26,7 @@ from torch import Tensor
 
 __all__ = [
     "translation_to_site",
+    "site_to_ray",
     "site_to_translation",
     "viewing_rotation",
     "egocentric_to_allocentric",
@@ -64,6 +65,25 @@ def translation_to_site(
     return torch.cat([offset, depth.unsqueeze(-1)], dim=-1)
 
 
+def site_to_ray(site: Tensor, K: Tensor, box_center: Tensor, box_size: Tensor) -> Tensor:
+    """The viewing ray ``K^-1 (u, v, 1)`` through the predicted object centre, shape (..., 3).
+
+    Its z is 1 whatever the predicted depth, so the viewing rotation of a prediction is defined
+    even when an untrained network predicts a depth <= 0.
+
+    Args:
+        site: ``(delta_x, delta_y, delta_z)``, shape (..., 3) (delta_z is not used).
+        K: intrinsics, shape (..., 3, 3).
+        box_center: crop centres, pixels of the full image, shape (..., 2).
+        box_size: crop sides, pixels of the full image, shape (...).
+    """
+    _check_last(site, 3, "site")
+    _check_last(box_center, 2, "box_center")
+    pixel = box_center + site[..., :2] * box_size.unsqueeze(-1)
+    homogeneous = torch.cat([pixel, torch.ones_like(pixel[..., :1])], dim=-1)
+    return torch.linalg.solve(K, homogeneous.unsqueeze(-1)).squeeze(-1)
+
+
 def site_to_translation(
     site: Tensor, K: Tensor, box_center: Tensor, box_size: Tensor, zoom_size: float
 ) -> Tensor:
@@ -80,21 +100,16 @@ def site_to_translation(
     Returns:
         translations, metres, shape (..., 3).
     """
-    _check_last(site, 3, "site")
-    _check_last(box_center, 2, "box_center")
-    pixel = box_center + site[..., :2] * box_size.unsqueeze(-1)
     depth = site[..., 2] * zoom_size / box_size
-    homogeneous = torch.cat([pixel, torch.ones_like(pixel[..., :1])], dim=-1)
-    ray = torch.linalg.solve(K, homogeneous.unsqueeze(-1)).squeeze(-1)
-    # K^-1 (u, v, 1) has z = 1, so scaling by the depth gives the point at that depth.
-    return ray * depth.unsqueeze(-1)
+    # The ray K^-1 (u, v, 1) has z = 1, so scaling it by the depth gives the point at that depth.
+    return site_to_ray(site, K, box_center, box_size) * depth.unsqueeze(-1)
 
 
 def viewing_rotation(t: Tensor) -> Tensor:
     """The smallest rotation taking the optical axis (0, 0, 1) onto the direction of ``t``.
 
     Args:
-        t: positions in front of the camera, shape (..., 3).
+        t: positions in front of the camera (t_z > 0) or rays through them, shape (..., 3).
 
     Returns:
         rotations, shape (..., 3, 3), differentiable in ``t``.
@@ -118,7 +133,7 @@ def egocentric_to_allocentric(R: Tensor, t: Tensor) -> Tensor:
 
     Args:
         R: egocentric rotations (camera frame), shape (..., 3, 3).
-        t: object positions, camera frame, shape (..., 3).
+        t: object positions (or rays through them), camera frame, shape (..., 3).
 
     Returns:
         allocentric rotations, shape (..., 3, 3).

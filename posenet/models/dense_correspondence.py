@@ -23,6 +23,8 @@ Batches (:class:`posenet.data.crop_dataset.ObjectCropDataset`) add to DirectPose
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
@@ -35,7 +37,7 @@ from posenet.models.backbones import EncoderDecoder
 from posenet.models.image_normalization import ImageNormalization
 from posenet.models.losses import COORDINATE_LOSSES, mask_loss, symmetric_coordinate_loss, symmetric_coordinate_targets
 from posenet.models.metric_logging import log_pose_accuracy
-from posenet.models.optimization import configure_optimization
+from posenet.models.optimization import configure_optimization, optimization_options
 
 __all__ = ["DenseCorrespondence"]
 
@@ -62,11 +64,7 @@ class DenseCorrespondence(pl.LightningModule):
         mask_threshold: probability above which a pixel is used for the fit.
         ransac_threshold: RANSAC inlier threshold, a fraction of the model diameter.
         ransac_iterations: most RANSAC hypotheses per object.
-        optimizer: "adam" or "adamw".
-        lr: learning rate.
-        weight_decay: weight decay.
-        scheduler: "cosine" or "constant".
-        warmup_steps: linear warm-up steps.
+        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
     """
 
     frame: str = "extent"
@@ -87,11 +85,7 @@ class DenseCorrespondence(pl.LightningModule):
         mask_threshold: float = 0.5,
         ransac_threshold: float = 0.1,
         ransac_iterations: int = 128,
-        optimizer: str = "adam",
-        lr: float = 1e-3,
-        weight_decay: float = 0.0,
-        scheduler: str = "cosine",
-        warmup_steps: int = 0,
+        optimization: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if coordinates not in COORDINATE_LOSSES:
@@ -102,6 +96,7 @@ class DenseCorrespondence(pl.LightningModule):
             raise ValueError(f"num_classes: expected >= 1, got {num_classes}")
         if coordinates == "bins" and bins < 2:
             raise ValueError(f"bins: expected >= 2 bins per axis, got {bins}")
+        optimization_options(optimization)
         self.save_hyperparameters()
         self.normalize_image = ImageNormalization()
         self.network = EncoderDecoder(
@@ -109,11 +104,11 @@ class DenseCorrespondence(pl.LightningModule):
         )
         self.per_class = 1 + 3 * (bins if coordinates == "bins" else 1)
         width = self.network.out_channels
-        self.head = nn.Sequential(
-            nn.Conv2d(width, width, 3, padding=1),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(width, num_classes * self.per_class, 1),
-        )
+        self.head = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
+        # The last 1x1 convolution of every class, applied only for the crop's class.
+        self.class_weight = nn.Parameter(torch.empty(num_classes, self.per_class, width))
+        self.class_bias = nn.Parameter(torch.zeros(num_classes, self.per_class))
+        nn.init.kaiming_uniform_(self.class_weight.view(-1, width), a=5**0.5)
         self.val_accuracy = PoseAccuracy()
         self.test_accuracy = PoseAccuracy()
 
@@ -166,10 +161,10 @@ class DenseCorrespondence(pl.LightningModule):
             raise ValueError(f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}")
         if bool((class_index < 0).any() or (class_index >= self.hparams.num_classes).any()):
             raise ValueError(f"class_index: expected values in [0, {self.hparams.num_classes}), got {class_index.tolist()}")
-        out = self.head(self.network(self.normalize_image(rgb)))
-        b, _, h, w = out.shape
-        out = out.view(b, self.hparams.num_classes, self.per_class, h, w)
-        out = out[torch.arange(b, device=out.device), class_index]
+        features = self.head(self.network(self.normalize_image(rgb)))
+        b, _, h, w = features.shape
+        weight, bias = self.class_weight[class_index], self.class_bias[class_index]
+        out = torch.einsum("bpf,bfhw->bphw", weight, features) + bias[..., None, None]
         mask_logits = out[:, 0]
         if self.hparams.coordinates == "bins":
             return mask_logits, out[:, 1:].reshape(b, 3, self.hparams.bins, h, w)
@@ -255,5 +250,4 @@ class DenseCorrespondence(pl.LightningModule):
         log_pose_accuracy(self, "test", self.test_accuracy)
 
     def configure_optimizers(self) -> dict:
-        h = self.hparams
-        return configure_optimization(self, h.optimizer, h.lr, h.weight_decay, h.scheduler, h.warmup_steps)
+        return configure_optimization(self, self.hparams.optimization)

@@ -21,12 +21,13 @@ and ``symmetry_rotations`` (B, K, 3, 3).
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from posenet.geometry.rotations import rotation_angle
 from posenet.metrics.pose import symmetric_rotation_error
@@ -35,26 +36,18 @@ from posenet.models.backbones import build_encoder
 from posenet.models.crop_pose import (
     allocentric_to_egocentric,
     egocentric_to_allocentric,
+    site_to_ray,
     site_to_translation,
     translation_to_site,
 )
 from posenet.models.image_normalization import ImageNormalization
 from posenet.models.losses import ROTATION_LOSSES, rotation_loss
 from posenet.models.metric_logging import log_pose_accuracy
-from posenet.models.optimization import configure_optimization
+from posenet.models.mlp import MLP
+from posenet.models.optimization import configure_optimization, optimization_options
 from posenet.models.rotation_head import RotationHead
 
 __all__ = ["DirectPose"]
-
-
-def _mlp(in_features: int, hidden: Sequence[int], out_features: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    width = in_features
-    for size in hidden:
-        layers += [nn.Linear(width, int(size)), nn.LeakyReLU(0.01)]
-        width = int(size)
-    layers.append(nn.Linear(width, out_features))
-    return nn.Sequential(*layers)
 
 
 class DirectPose(pl.LightningModule):
@@ -72,11 +65,7 @@ class DirectPose(pl.LightningModule):
         allocentric: predict the allocentric rotation (converted with the predicted translation).
         rotation_weight: weight of the rotation loss.
         translation_weight: weight of the L1 loss on the scale-invariant translation.
-        optimizer: "adam" or "adamw".
-        lr: learning rate.
-        weight_decay: weight decay.
-        scheduler: "cosine" or "constant".
-        warmup_steps: linear warm-up steps.
+        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
     """
 
     def __init__(
@@ -92,23 +81,20 @@ class DirectPose(pl.LightningModule):
         allocentric: bool = True,
         rotation_weight: float = 1.0,
         translation_weight: float = 1.0,
-        optimizer: str = "adam",
-        lr: float = 1e-3,
-        weight_decay: float = 0.0,
-        scheduler: str = "cosine",
-        warmup_steps: int = 0,
+        optimization: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if loss not in ROTATION_LOSSES:
             raise ValueError(f"loss: unknown rotation loss {loss!r}; expected one of {list(ROTATION_LOSSES)}")
         if num_classes < 0 or crop_size < 8:
             raise ValueError(f"num_classes, crop_size: expected >= 0 and >= 8, got {num_classes} and {crop_size}")
+        optimization_options(optimization)
         self.save_hyperparameters()
         self.normalize = ImageNormalization()
         self.encoder = build_encoder(encoder, weights_path, base_channels=base_channels)
         features = self.encoder.channels[-1] + num_classes
         self.rotation_head = RotationHead(features, rotation, hidden=tuple(head_hidden))
-        self.translation_head = _mlp(features, head_hidden, 3)
+        self.translation_head = MLP(features, head_hidden, 3)
         self.val_accuracy = PoseAccuracy()
         self.test_accuracy = PoseAccuracy()
 
@@ -132,7 +118,9 @@ class DirectPose(pl.LightningModule):
         raw_rotation, site = self(batch["rgb"], batch.get("class_index"))
         R_network = self.rotation_head.to_matrix(raw_rotation)
         t = site_to_translation(site, batch["K"], batch["box_center"], batch["box_size"], self.hparams.crop_size)
-        R = allocentric_to_egocentric(R_network, t) if self.hparams.allocentric else R_network
+        R = R_network
+        if self.hparams.allocentric:
+            R = allocentric_to_egocentric(R_network, site_to_ray(site, batch["K"], batch["box_center"], batch["box_size"]))
         return R, t, R_network, site
 
     def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
@@ -186,5 +174,4 @@ class DirectPose(pl.LightningModule):
         log_pose_accuracy(self, "test", self.test_accuracy)
 
     def configure_optimizers(self) -> dict:
-        h = self.hparams
-        return configure_optimization(self, h.optimizer, h.lr, h.weight_decay, h.scheduler, h.warmup_steps)
+        return configure_optimization(self, self.hparams.optimization)

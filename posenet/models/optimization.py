@@ -7,13 +7,22 @@ run's ``trainer.max_steps`` and a resumed run continues the same curve from its 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
 from torch import nn
 
-__all__ = ["OPTIMIZERS", "SCHEDULERS", "build_optimizer", "build_scheduler", "configure_optimization"]
+__all__ = [
+    "DEFAULT_OPTIMIZATION",
+    "OPTIMIZERS",
+    "SCHEDULERS",
+    "build_optimizer",
+    "build_scheduler",
+    "configure_optimization",
+    "optimization_options",
+]
 
 OPTIMIZERS = ("adam", "adamw")
 SCHEDULERS = ("cosine", "constant")
@@ -71,29 +80,42 @@ def build_scheduler(
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
-def configure_optimization(
-    module: pl.LightningModule,
-    optimizer: str = "adam",
-    lr: float = 1e-3,
-    weight_decay: float = 0.0,
-    scheduler: str = "cosine",
-    warmup_steps: int = 0,
-) -> dict:
+DEFAULT_OPTIMIZATION: dict[str, Any] = {
+    "optimizer": "adam",
+    "lr": 1e-3,
+    "weight_decay": 0.0,
+    "scheduler": "cosine",
+    "warmup_steps": 0,
+}
+
+
+def optimization_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``options`` completed with :data:`DEFAULT_OPTIMIZATION`; unknown keys raise ValueError.
+
+    Args:
+        options: any of ``optimizer``, ``lr``, ``weight_decay``, ``scheduler``,
+            ``warmup_steps``; None for the defaults.
+    """
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(DEFAULT_OPTIMIZATION))
+    if unknown:
+        raise ValueError(f"optimization: unknown keys {unknown}; expected some of {list(DEFAULT_OPTIMIZATION)}")
+    return {**DEFAULT_OPTIMIZATION, **options}
+
+
+def configure_optimization(module: pl.LightningModule, options: Mapping[str, Any] | None = None) -> dict:
     """What ``LightningModule.configure_optimizers`` returns: the optimiser over the module's
     parameters and its per-step schedule, as long as the trainer's run.
 
     Args:
         module: a LightningModule attached to a trainer.
-        optimizer: see :func:`build_optimizer`.
-        lr: learning rate.
-        weight_decay: weight decay.
-        scheduler: see :func:`build_scheduler`.
-        warmup_steps: linear warm-up steps.
+        options: see :func:`optimization_options`.
     """
+    o = optimization_options(options)
     trainer = module.trainer
     total_steps = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
     if total_steps is None:
         total_steps = int(trainer.estimated_stepping_batches)
-    optim = build_optimizer(module.parameters(), optimizer, lr, weight_decay)
-    schedule = build_scheduler(optim, scheduler, total_steps, warmup_steps)
+    optim = build_optimizer(module.parameters(), o["optimizer"], float(o["lr"]), float(o["weight_decay"]))
+    schedule = build_scheduler(optim, o["scheduler"], total_steps, int(o["warmup_steps"]))
     return {"optimizer": optim, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}

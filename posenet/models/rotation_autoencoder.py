@@ -9,7 +9,8 @@ discontinuities, which shows in the tail of the test errors.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import lightning.pytorch as pl
 import torch
@@ -18,7 +19,7 @@ from torchmetrics import MaxMetric, MeanMetric
 
 from posenet.geometry.rotations import geodesic_distance, rotation_angle
 from posenet.models.losses import rotation_loss
-from posenet.models.optimization import configure_optimization
+from posenet.models.optimization import configure_optimization, optimization_options
 from posenet.models.rotation_head import RotationHead
 
 __all__ = ["RotationAutoencoder"]
@@ -35,11 +36,7 @@ class RotationAutoencoder(pl.LightningModule):
             "geodesic" (the angle, stable form).
         hidden: widths of the MLP's hidden layers (128, 128, 128 in the reference test).
         negative_slope: slope of the LeakyReLU activations.
-        optimizer: "adam" or "adamw".
-        lr: learning rate.
-        weight_decay: weight decay.
-        scheduler: "cosine" (decay to 0 over the run) or "constant".
-        warmup_steps: linear warm-up steps.
+        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
 
     Batches are dicts with ``R`` of shape (B, 3, 3). ``test_step`` returns the per-sample
     rotation error and ground-truth angle (radians) for
@@ -52,15 +49,12 @@ class RotationAutoencoder(pl.LightningModule):
         loss: str = "chordal",
         hidden: Sequence[int] = (128, 128, 128),
         negative_slope: float = 0.01,
-        optimizer: str = "adam",
-        lr: float = 1e-3,
-        weight_decay: float = 0.0,
-        scheduler: str = "cosine",
-        warmup_steps: int = 0,
+        optimization: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if loss not in _MATRIX_LOSSES:
             raise ValueError(f"loss: unknown loss {loss!r}; expected one of {list(_MATRIX_LOSSES)}")
+        optimization_options(optimization)
         self.save_hyperparameters()
         self.head = RotationHead(9, rotation, hidden=tuple(hidden), negative_slope=negative_slope)
         self.val_error = MeanMetric()
@@ -97,5 +91,4 @@ class RotationAutoencoder(pl.LightningModule):
         return {"rotation_error": error, "gt_angle": rotation_angle(R)}
 
     def configure_optimizers(self) -> dict:
-        h = self.hparams
-        return configure_optimization(self, h.optimizer, h.lr, h.weight_decay, h.scheduler, h.warmup_steps)
+        return configure_optimization(self, self.hparams.optimization)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from torch import Tensor, nn
 
 from posenet.geometry.rotations import REPRESENTATIONS, to_matrix
+from posenet.models.mlp import MLP
 
 __all__ = ["RotationHead", "check_representation"]
 
@@ -59,15 +60,7 @@ class RotationHead(nn.Module):
         super().__init__()
         self.representation = representation
         self.dimension = check_representation(representation)
-        if in_features < 1:
-            raise ValueError(f"in_features: expected a positive size, got {in_features}")
-        layers: list[nn.Module] = []
-        width = in_features
-        for size in hidden:
-            layers += [nn.Linear(width, int(size)), nn.LeakyReLU(negative_slope)]
-            width = int(size)
-        layers.append(nn.Linear(width, self.dimension))
-        self.mlp = nn.Sequential(*layers)
+        self.mlp = MLP(in_features, hidden, self.dimension, negative_slope)
 
     def forward(self, features: Tensor) -> Tensor:
         """Raw representation vectors.

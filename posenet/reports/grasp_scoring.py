@@ -1,7 +1,8 @@
 """Will the grasps work? Grasp success of pose-transferred grasps on the objects' true poses.
 
 For every evaluated target with an associated successful estimate, the model's best ``top_k``
-CAD-frame grasps (:func:`posenet.inference.grasp_planning.top_grasps`) are planned through the
+CAD-frame grasps (:func:`posenet.inference.grasp_planning.top_grasps`; in images with a table,
+only grasps that clear the plane under the upright model) are planned through the
 estimate (:func:`posenet.inference.grasp_planning.plan_grasps`) and executed on the object at its
 true pose, as GraspNet-1Billion evaluates: contacts re-cast, ``mu_min`` and collisions with the
 object and the support plane recomputed (:func:`posenet.grasp.evaluation.executed_grasp_success`).
@@ -182,7 +183,7 @@ def score_grasps(
     mu = np.asarray(mu_grid, dtype=np.float64).reshape(-1)
     draw_column = int(np.argmin(np.abs(mu - draw_mu)))
     shape_for = shape_for or (lambda target: models[target.obj_id])
-    ranked: dict[int, Grasps] = {}
+    ranked: dict[tuple[int, bool], Grasps] = {}
     rows = [(image, i, target) for image in images for i, target in enumerate(image.targets)]
     success = np.zeros((len(rows), top_k, mu.size), dtype=bool)
     executed = np.zeros(len(rows), dtype=np.int64)
@@ -195,10 +196,12 @@ def score_grasps(
             continue
         estimate = estimates[k]
         shape = shape_for(target) if level == "category" else models[target.obj_id]
-        if shape.obj_id not in ranked:
-            ranked[shape.obj_id] = top_grasps(library.grasps(shape), top_k)
+        # On a table, objects stand upright on the plane the CAD-frame labels assume.
+        on_table = image.table_normal is not None
+        if (shape.obj_id, on_table) not in ranked:
+            ranked[shape.obj_id, on_table] = top_grasps(library.grasps(shape), top_k, use_plane=on_table)
             sources[shape.name] = library.source(shape)
-        grasps = ranked[shape.obj_id]
+        grasps = ranked[shape.obj_id, on_table]
         if len(grasps) == 0:
             continue
         scale = float(np.linalg.norm(estimate.size)) if level == "category" else 1.0

@@ -112,31 +112,29 @@ def test_missing_and_corrupt_inputs_name_the_path(tmp_path):
 
 
 @pytest.mark.slow
-def test_real_miniature_sweep_gives_one_row_per_run(tmp_path):
-    """A real multirun of train.py, a few steps per representation, then the report CLI."""
+def test_real_miniature_sweep_gives_one_row_per_representation(tmp_path):
+    """A real multirun of train.py (a few steps per run), then the report's command line on it."""
     sweep = tmp_path / "sweep"
-    representations = ["euler", "axis_angle", "quaternion", "rot6d", "rot9d"]
     command = [
-        sys.executable, "train.py", "-m", "experiment=rotation_sanity",
-        f"model.rotation={','.join(representations)}", "seed=0",
-        "trainer.max_steps=3", "trainer.val_check_interval=3", "data.val_size=64",
-        "data.test_size=500", "~callbacks.progress_bar", f"hydra.sweep.dir={sweep}",
+        sys.executable, "train.py", "-m", "experiment=rotation_sanity", "debug=smoke",
+        "model.rotation=euler,rot9d", "seed=0,1", "trainer.max_steps=3", "data.test_size=300",
+        "~callbacks.progress_bar", "~callbacks.lr_monitor", f"hydra.sweep.dir={sweep}",
     ]
     done = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.count("checkpoint: ") == 5
-    report = subprocess.run(
-        [sys.executable, "-m", "posenet.reports.ablation", str(sweep)],
-        cwd=REPO_ROOT, capture_output=True, text=True, timeout=120,
-    )
-    assert report.returncode == 0, report.stderr
+    assert done.stdout.count("checkpoint: ") == 4
+    assert main([str(sweep)]) == 0  # python -m posenet.reports.ablation <sweep>
     payload = json.loads((sweep / "summary.json").read_text())
-    assert [row["representation"] for row in payload["rows"]] == representations
-    assert {Path(run["path"]).name for run in payload["runs"]} == {str(n) for n in range(5)}
+    assert [(row["representation"], row["seeds"]) for row in payload["rows"]] == [("euler", [0, 1]), ("rot9d", [0, 1])]
+    assert {Path(run["path"]).name for run in payload["runs"]} == {"0", "1", "2", "3"}
     for run in payload["runs"]:
         config = OmegaConf.load(Path(run["path"]) / "config.yaml")
-        assert config.model.rotation == run["representation"]
+        assert (config.model.rotation, config.seed) == (run["representation"], run["seed"])
         errors, angles = load_test_errors(Path(run["path"]) / "test_errors.npz")
-        assert errors.shape == angles.shape == (500,)
+        assert errors.shape == angles.shape == (300,)
         assert run["max"] == pytest.approx(np.rad2deg(errors.max()))
-    assert payload["test_samples"] == 500 and payload["experiment"] == "rotation_sanity"
+    row = payload["rows"][0]
+    maxima = [run["max"] for run in payload["runs"] if run["representation"] == "euler"]
+    assert row["max_mean"] == pytest.approx(np.mean(maxima)) and row["max_std"] == pytest.approx(np.std(maxima, ddof=1))
+    assert payload["test_samples"] == 300 and payload["experiment"] == "rotation_sanity"
+    assert "Runs read (4)" in (sweep / "summary.md").read_text()

@@ -19,7 +19,7 @@ def scene(tmp_path_factory):
     target = TargetObject(1, model.obj_id, 6, R, t, model.center, model.extents, model.symmetry, True, 1.0)
     other = TargetObject(2, model.obj_id, 6, R, t + [0.25, 0.0, 0.0], model.center, model.extents, model.symmetry, True, 1.0)
     image = EvaluationImage(0, "000000", 0, 0, K, (480, 640), (target, other), table_normal=R @ [0.0, 1.0, 0.0])
-    library = GraspLibrary(tmp_path_factory.mktemp("grasps"), count=150, seed=0, mode="topdown", collision="exact")
+    library = GraspLibrary(tmp_path_factory.mktemp("grasps"), count=150, seed=0, collision="exact")
     return model, image, library
 
 
@@ -34,7 +34,7 @@ def test_exact_poses_keep_every_top_grasp_and_misses_count_as_failures(scene):
     model, image, library = scene
     target = image.targets[0]
     result = _score(scene, [ObjectEstimate("000000", model.obj_id, 1.0, target.R, target.t)], draw_images=["000000"])
-    top = top_grasps(library.grasps(model), 5)
+    top = top_grasps(library.grasps(model), 5, use_plane=True)
     assert result.executed.tolist() == [len(top), 0]
     # On the true pose every top grasp keeps its CAD-frame label (holding at mu = 1.2).
     assert result.success[0, : len(top), -1].all()

@@ -1,0 +1,130 @@
+"""Training throughput per experiment: images per second (forward, backward and optimiser step) at
+the model's default resolution, and the share of a step's time spent waiting for data.
+
+    python -m benchmarks.bench_training [--experiments nocs coords direct rotation_pose rotation_sanity]
+        [--scenes 40] [--steps 30] [--repeats 5] [--threads 1] [--workers 1]
+
+Each experiment's default configuration (configs/experiment/*.yaml) is composed as train.py
+composes it; its dataset is generated with ``--scenes`` scenes under data/bench/ on first use
+(the full-size defaults need minutes). Two figures per experiment:
+
+- compute: the median over ``--repeats`` of one optimisation step on a fixed batch, as
+  images (crops, or rotations) per second;
+- data wait: ``--steps`` steps through the real training DataLoader (``--workers`` worker
+  processes, the experiment's augmentation), timing how long each ``next(loader)`` blocks; the
+  share is that time over the total. A share near 0 means the loader keeps up with the model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from benchmarks.harness import time_call, write_report
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENTS = ("nocs", "coords", "direct", "rotation_pose", "rotation_sanity")
+
+
+def _config(experiment: str, scenes: int, workers: int):
+    overrides = [
+        f"experiment={experiment}",
+        f"paths.root_dir={REPO_ROOT}",
+        f"paths.output_dir={REPO_ROOT / 'benchmarks' / 'results' / 'training_run'}",
+    ]
+    if experiment != "rotation_sanity":
+        overrides += [
+            f"data.sources.synthetic.root={REPO_ROOT / 'data' / 'bench' / experiment}",
+            f"data.sources.synthetic.generate.num_scenes={scenes}",
+            f"data.num_workers={workers}",
+        ]
+    with initialize_config_dir(config_dir=str(REPO_ROOT / "configs"), version_base="1.3"):
+        return compose("train", overrides=overrides)
+
+
+def _step_function(model: torch.nn.Module, batch: dict) -> tuple:
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+
+    def step() -> None:
+        loss = model.training_step(batch, 0)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    return step, optimizer
+
+
+def _batch_size(batch: dict) -> int:
+    return int(batch["rgb"].shape[0] if "rgb" in batch else batch["R"].shape[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
+    parser.add_argument("--scenes", type=int, default=40, help="scenes of each generated benchmark dataset")
+    parser.add_argument("--steps", type=int, default=30, help="steps through the DataLoader")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repetitions of the compute step")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (train.yaml's torch_threads)")
+    parser.add_argument("--workers", type=int, default=1, help="DataLoader workers (data.num_workers)")
+    args = parser.parse_args()
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    torch.set_num_threads(args.threads)
+
+    rows = []
+    for experiment in args.experiments:
+        cfg = _config(experiment, args.scenes, args.workers)
+        torch.manual_seed(0)
+        model = instantiate(cfg.model)
+        # training_step logs through a trainer; outside one, logging is a no-op.
+        model.log = lambda *a, **k: None
+        datamodule = instantiate(cfg.data)
+        datamodule.prepare_data()
+        datamodule.setup("fit")
+        loader = datamodule.train_dataloader()
+        iterator = iter(loader)
+        batch = next(iterator)
+        size = _batch_size(batch)
+        model.train()
+        step, _ = _step_function(model, batch)
+        seconds = time_call(step, repeats=args.repeats, warmup=1)
+
+        waited = total = 0.0
+        steps = 0
+        for _ in range(args.steps):
+            start = time.perf_counter()
+            try:
+                data = next(iterator)
+            except StopIteration:
+                iterator = iter(loader)
+                data = next(iterator)
+            fetched = time.perf_counter()
+            step_for, _ = _step_function(model, data)
+            step_for()
+            waited += fetched - start
+            total += time.perf_counter() - start
+            steps += 1
+        encoder = cfg.model.get("encoder", "mlp")
+        crop = cfg.data.get("crop", {}).get("crop_size", "-")
+        rows.append([
+            experiment, cfg.model._target_.rsplit(".", 1)[-1], encoder, crop, size,
+            size / seconds, 1000.0 * seconds, 100.0 * waited / total, args.workers, args.threads,
+        ])
+    write_report(
+        "training_throughput",
+        ["experiment", "model", "encoder", "input px", "batch", "images/s", "step ms",
+         "data wait %", "workers", "threads"],
+        rows,
+        settings=vars(args),
+        notes="images/s: forward + backward + Adam step on a fixed batch (median); data wait: share "
+        "of wall time blocked on the DataLoader over --steps real training steps",
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+# @package data
+defaults:
+  - crops_smoke
