@@ -100,3 +100,19 @@ class FakeScenes:
 
     def __getitem__(self, index: int) -> dict:
         return self.items[index]
+
+
+def overfit_losses(model, batch: dict, steps: int = 60, lr: float = 3e-3) -> list[float]:
+    """Losses of ``steps`` Adam steps of ``model._loss`` on one fixed batch."""
+    import torch
+
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    model.train()
+    losses = []
+    for _ in range(steps):
+        total = model._loss(batch)[0]
+        optimizer.zero_grad()
+        total.backward()
+        optimizer.step()
+        losses.append(total.item())
+    return losses

@@ -4,6 +4,7 @@ import torch
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 from posenet.geometry.rotations import geodesic_distance
 from posenet.models.dense_coords import DenseCoords
+from training_setup import overfit_losses
 
 
 def _batch(scenes):
@@ -69,14 +70,7 @@ def test_overfits_a_fixed_batch(fake_scenes):
     torch.manual_seed(0)
     model = _model()
     batch = _batch(fake_scenes)
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(60):
-        total, _, _ = model._loss(batch)
-        optimizer.zero_grad()
-        total.backward()
-        optimizer.step()
-        losses.append(total.item())
+    losses = overfit_losses(model, batch)
     assert min(losses[-10:]) < losses[0] / 5, (losses[0], losses[-10:])
 
 

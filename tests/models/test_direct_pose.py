@@ -5,6 +5,7 @@ from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 from posenet.geometry.rotations import REPRESENTATIONS, from_matrix, geodesic_distance
 from posenet.models.crop_pose import egocentric_to_allocentric, translation_to_site
 from posenet.models.direct_pose import DirectPose
+from training_setup import overfit_losses
 
 
 def _batch(scenes, crop_size=32, seeded=False):
@@ -55,13 +56,5 @@ def test_overfits_a_fixed_batch(fake_scenes):
     torch.manual_seed(0)
     model = DirectPose(rotation="rot6d", loss="point_matching", encoder="small", base_channels=8, num_classes=2, crop_size=32)
     batch = _batch(fake_scenes)
-    optimizer = torch.optim.Adam(model.parameters(), lr=2e-3)
-    model.train()
-    losses = []
-    for _ in range(60):
-        total, _, _ = model._loss(batch)
-        optimizer.zero_grad()
-        total.backward()
-        optimizer.step()
-        losses.append(total.item())
+    losses = overfit_losses(model, batch)
     assert min(losses[-10:]) < losses[0] / 5, (losses[0], losses[-10:])

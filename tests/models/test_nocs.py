@@ -8,6 +8,7 @@ from posenet.geometry.rotations import geodesic_distance
 from posenet.geometry.symmetry import Symmetry
 from posenet.models.losses import symmetric_coordinate_loss, symmetric_coordinate_targets
 from posenet.models.nocs import Nocs
+from training_setup import overfit_losses
 
 
 def _batch(scenes):
@@ -75,12 +76,5 @@ def test_overfits_a_fixed_batch_with_bins(fake_scenes):
     torch.manual_seed(0)
     model = _model(bins=32)
     batch = _batch(fake_scenes)
-    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(60):
-        total, _, _ = model._loss(batch)
-        optimizer.zero_grad()
-        total.backward()
-        optimizer.step()
-        losses.append(total.item())
+    losses = overfit_losses(model, batch)
     assert min(losses[-10:]) < losses[0] / 5, (losses[0], losses[-10:])
