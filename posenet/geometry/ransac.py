@@ -8,7 +8,10 @@ few metres made every point an inlier: plain Umeyama on all valid points.
 
 All instances of a batch are processed together: hypotheses are drawn in chunks, and each chunk
 fits and scores every hypothesis of every still-active instance in a few tensor operations, so
-easy instances stop early while hard ones keep drawing.
+easy instances stop early while hard ones keep drawing. The fits are Umeyama's, solved in closed
+form (Horn's quaternion, elementwise over all hypotheses, with no per-matrix SVD call); the
+scores come from one matrix product of the hypotheses with per-point features, in cache-sized
+blocks of instances on the CPU and in one block on a GPU.
 
 Convention:
     ``dst ~ scale * R @ src + t`` for row points (see :func:`posenet.geometry.procrustes.umeyama`);
@@ -19,13 +22,15 @@ Convention:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
+import roma
 import torch
 from torch import Tensor
 
-from posenet.geometry.procrustes import umeyama_with_validity
+from posenet.geometry.procrustes import MIN_POINTS, _degenerate_spread, umeyama_with_validity
 
 __all__ = ["SAMPLE_SIZE", "RansacResult", "ransac_umeyama"]
 
@@ -35,6 +40,11 @@ SAMPLE_SIZE = 5
 # Upper bound on the residual matrix of one chunk (hypotheses x points, float32): a chunk draws
 # fewer hypotheses rather than exceed it.
 _MAX_CHUNK_ELEMENTS = 1 << 24
+# Residuals scored at once on the CPU (512 KiB of float32, a core's L2 cache here).
+_CPU_BLOCK_ELEMENTS = 1 << 17
+# Below this, the adjugate of Horn's matrix (for |M| = 1) no longer fixes the rotation to float64
+# accuracy and the SVD-based solver takes over.
+_AMBIGUITY_TOLERANCE = 1e-4
 
 
 @dataclass(frozen=True)
@@ -123,30 +133,35 @@ def _diameters(
 def _point_features(x: Tensor, y: Tensor, valid: Tensor) -> Tensor:
     """Per-point features p, shape (B, 18, N), with ||s R x + t - y||^2 = h(s, R, t) . p.
 
-    ``x`` and ``y`` are centred points in (B, 3, N) layout, zero at invalid points, which get an
-    infinite |y|^2 so that no hypothesis counts them as inliers and no mask pass over the
-    residuals is needed.
+    ``x`` and ``y`` are centred points as rows, shape (B, 3, N), zero at invalid points, which
+    get an infinite |y|^2 so that no hypothesis counts them as inliers and no mask pass
+    over the residuals is needed.
     """
     n_instances, _, n_points = x.shape
     features = torch.empty((n_instances, 18, n_points), dtype=x.dtype, device=x.device)
-    features[:, 0] = (x * x).sum(-2)
-    features[:, 1] = torch.where(valid, (y * y).sum(-2), math.inf)
+    torch.sum(x * x, -2, out=features[:, 0])
+    torch.sum(y * y, -2, out=features[:, 1])
+    features[:, 1].masked_fill_(~valid, math.inf)
     features[:, 2] = 1.0
     features[:, 3:6] = x
     features[:, 6:9] = y
-    features[:, 9:].view(n_instances, 3, 3, n_points).copy_(y.unsqueeze(2) * x.unsqueeze(1))
+    for row in range(3):
+        # Rows 9 + 3 i + j hold y_i x_j (row-major y x^T), written as contiguous blocks.
+        torch.mul(y[:, row : row + 1], x, out=features[:, 9 + 3 * row : 12 + 3 * row])
     return features
 
 
-def _pose_coefficients(scale: Tensor, R: Tensor, t: Tensor) -> Tensor:
-    """The hypothesis side h, shape (..., 18), of :func:`_point_features`."""
+def _coefficient_rows(scale: Tensor, R: Tensor, t: Tensor) -> Tensor:
+    """The hypothesis side h of :func:`_point_features`, one column per pose, shape (18, S).
+
+    ``scale`` is (S,), ``R`` (3, 3, S) and ``t`` (3, S): poses stored as rows, so that every
+    product below is one contiguous elementwise operation over all S hypotheses.
+    """
     # ||s R x + t - y||^2 = s^2 |x|^2 + |y|^2 + |t|^2 + 2 s (R^T t).x - 2 t.y - 2 s <R, y x^T>.
-    s = scale.unsqueeze(-1)
-    rotated_t = (R.transpose(-1, -2) @ t.unsqueeze(-1)).squeeze(-1)
+    rotated_t = (R * t.unsqueeze(1)).sum(0)
     return torch.cat(
-        [s**2, torch.ones_like(s), (t * t).sum(-1, keepdim=True), 2 * s * rotated_t, -2 * t,
-         -2 * s * R.flatten(-2)],
-        dim=-1,
+        [(scale * scale)[None], torch.ones_like(scale)[None], (t * t).sum(0, keepdim=True),
+         2 * scale * rotated_t, -2 * t, -2 * scale * R.reshape(9, -1)],
     )
 
 
@@ -177,6 +192,260 @@ def _required_iterations(inlier_ratio: Tensor, confidence: float, max_iterations
     needed = math.log(1.0 - confidence) / torch.log1p(-p_good.clamp(max=1.0 - 1e-12))
     needed = torch.where(p_good > 0, needed.ceil(), float(max_iterations))
     return needed.clamp(max=max_iterations).long()
+
+
+@functools.lru_cache(maxsize=None)
+def _horn_tables(device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
+    """Constant tables of :func:`_horn_rotations` on ``device``.
+
+    Returns the linear map (16, 9) from the row-major entries of M = sum y x^T to Horn's
+    symmetric matrix N(M) (quaternions (w, x, y, z)); for each of the 16 entries of a 4x4 matrix,
+    the flat indices of its 3x3 minor (144,); and the cofactor signs (16, 1).
+    """
+    # Horn (1987) writes N from S = M^T, S_ab = sum x_a y_b; tr(R(q)^T M) = q^T N q.
+    def entry(a: int, b: int) -> int:
+        return 3 * b + a  # S_ab = M_ba
+
+    x, y, z = 0, 1, 2
+    upper = {
+        (0, 0): [(x, x, 1), (y, y, 1), (z, z, 1)],
+        (0, 1): [(y, z, 1), (z, y, -1)],
+        (0, 2): [(z, x, 1), (x, z, -1)],
+        (0, 3): [(x, y, 1), (y, x, -1)],
+        (1, 1): [(x, x, 1), (y, y, -1), (z, z, -1)],
+        (1, 2): [(x, y, 1), (y, x, 1)],
+        (1, 3): [(z, x, 1), (x, z, 1)],
+        (2, 2): [(x, x, -1), (y, y, 1), (z, z, -1)],
+        (2, 3): [(y, z, 1), (z, y, 1)],
+        (3, 3): [(x, x, -1), (y, y, -1), (z, z, 1)],
+    }
+    horn = torch.zeros(16, 9, dtype=torch.float64)
+    for (row, column), terms in upper.items():
+        for a, b, sign in terms:
+            horn[4 * row + column, entry(a, b)] += sign
+            if row != column:
+                horn[4 * column + row, entry(a, b)] += sign
+    minors, signs = [], []
+    for row in range(4):
+        for column in range(4):
+            rows = [r for r in range(4) if r != row]
+            columns = [c for c in range(4) if c != column]
+            minors += [4 * r + c for r in rows for c in columns]
+            signs.append((-1.0) ** (row + column))
+    return (
+        horn.to(device),
+        torch.tensor(minors, device=device),
+        torch.tensor(signs, dtype=torch.float64, device=device).unsqueeze(-1),
+    )
+
+
+def _determinant_rows(m: Tensor) -> Tensor:
+    """Determinants of 3x3 matrices stored as rows: m (9, ...) row-major entries -> (...)."""
+    a, b, c, d, e, f, g, h, i = m
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+def _horn_rotations(cross: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """The rotations maximising <R, M> for many 3x3 matrices at once, in closed form.
+
+    The same solution as :func:`roma.special_procrustes` (the determinant-corrected SVD
+    solution), computed without a per-matrix LAPACK call, which is what makes a batch of a few
+    thousand minimal-sample fits cheap: Horn's quaternion q is the eigenvector of the largest
+    eigenvalue of the 4x4 matrix N(M). That eigenvalue is s1 + s2 + sign(det M) s3 in the
+    singular values of M, which follow from the trigonometric solution of the characteristic
+    cubic of M^T M (Smith 1961), with s2 and s3 from s2^2 + s3^2 = |M|^2 - s1^2 and
+    s2 s3 = |det M| / s1 so that small singular values stay accurate. The eigenvector is a
+    column of the adjugate of N - lambda I (of rank one), the column of the largest diagonal
+    entry.
+
+    Args:
+        cross: matrices M as rows, shape (3, 3, S), float64.
+
+    Returns:
+        - R: rotations as rows, shape (3, 3, S).
+        - value: the maximum <R, M>, shape (S,).
+        - ambiguous: True where the largest eigenvalue is (nearly) repeated, so that the
+          adjugate does not determine q (the optimal rotation is not unique, or nearly so),
+          shape (S,).
+    """
+    horn, minors, signs = _horn_tables(cross.device)
+    entries = cross.reshape(9, -1)
+    size = entries.shape[-1]
+    norm = (entries * entries).sum(0).sqrt()
+    m = entries / norm
+    determinant = _determinant_rows(m)
+    m3 = m.view(3, 3, size)
+    # K = M^T M - I / 3 for |M| = 1: its eigenvalues are s_i^2 - 1/3.
+    shifted = (m3.unsqueeze(2) * m3.unsqueeze(1)).sum(0).reshape(9, size)
+    shifted[0::4] -= 1.0 / 3.0
+    p = (shifted * shifted).sum(0) / 6.0
+    ratio = (_determinant_rows(shifted) / (2.0 * p**1.5).clamp_min(1e-300)).clamp(-1.0, 1.0)
+    s1 = (1.0 / 3.0 + 2.0 * p.sqrt() * torch.cos(torch.acos(ratio) / 3.0)).sqrt()
+    signed_product = determinant / s1  # s2 * sign(det) * s3
+    rest = (1.0 - s1 * s1).clamp_min(2.0 * signed_product.abs())  # s2^2 + s3^2
+    eigenvalue = s1 + (rest + 2.0 * signed_product).sqrt()
+
+    shifted_horn = horn @ m
+    shifted_horn[0::5] -= eigenvalue
+    cofactors = _determinant_rows(shifted_horn[minors].view(16, 9, size).transpose(0, 1)) * signs
+    largest, column = cofactors[0::5].abs().max(0)
+    rows = 4 * column + torch.arange(4, device=cross.device).unsqueeze(-1)
+    q = torch.gather(cofactors, 0, rows)
+    q = q / (q * q).sum(0).sqrt()
+    # <R(q), M> = q^T N(M) q = <horn^T vec(q q^T), vec(M)> for every M, so R(q) = horn^T vec(q q^T).
+    R = (horn.T @ (q.unsqueeze(1) * q.unsqueeze(0)).view(16, size)).view(3, 3, size)
+    # The largest diagonal entry of the adjugate is at least a quarter of the product of the
+    # three gaps between the top eigenvalue and the others (|M| = 1).
+    return R, eigenvalue * norm, ~(largest >= _AMBIGUITY_TOLERANCE)
+
+
+def _similarity_from_moments(
+    src_mean: Tensor,
+    dst_mean: Tensor,
+    src_covariance: Tensor,
+    dst_covariance: Tensor,
+    cross: Tensor,
+    with_scale: bool,
+    check_dtype: torch.dtype,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Umeyama's similarity from the moments of S point sets, given as rows (float64).
+
+    The fit and degeneracy rules of :func:`posenet.geometry.procrustes.umeyama_with_validity`
+    (coincident or collinear src or dst, judged at the precision of ``check_dtype``), with the
+    rotation from :func:`_horn_rotations` and roma's SVD-based solver where that is ambiguous.
+
+    Args:
+        src_mean, dst_mean: weighted means, shape (3, S).
+        src_covariance, dst_covariance: weighted covariances, shape (3, 3, S).
+        cross: weighted cross-covariance, mean of (y - dst_mean)(x - src_mean)^T, (3, 3, S).
+        with_scale: fit the scale; False gives scale 1.
+        check_dtype: the precision the degeneracy thresholds assume.
+
+    Returns:
+        scale (S,), R (3, 3, S), t (3, S), valid (S,); poses are meaningless where not valid.
+    """
+    valid = torch.ones(src_mean.shape[-1], dtype=torch.bool, device=src_mean.device)
+    for mean, covariance in ((src_mean, src_covariance), (dst_mean, dst_covariance)):
+        covariance = covariance.permute(2, 0, 1)
+        second_moment = covariance.diagonal(dim1=-2, dim2=-1).sum(-1) + (mean * mean).sum(0)
+        coincident, collinear = _degenerate_spread(
+            covariance.to(check_dtype), second_moment.to(check_dtype)
+        )
+        valid &= ~(coincident | collinear)
+    R, value, ambiguous = _horn_rotations(cross)
+    ambiguous &= valid
+    if bool(ambiguous.any()):
+        columns = torch.nonzero(ambiguous).squeeze(-1)
+        fallback = roma.special_procrustes(cross[:, :, columns].permute(2, 0, 1)).permute(1, 2, 0)
+        R[:, :, columns] = fallback
+        value[columns] = (fallback * cross[:, :, columns]).sum((0, 1))
+    if with_scale:
+        variance = src_covariance[0, 0] + src_covariance[1, 1] + src_covariance[2, 2]
+        scale = value / variance.clamp_min(torch.finfo(variance.dtype).tiny)
+    else:
+        scale = torch.ones_like(value)
+    t = dst_mean - scale * (R * src_mean.unsqueeze(0)).sum(1)
+    return scale, R, t, valid
+
+
+def _sample_fits(
+    sample_src: Tensor, sample_dst: Tensor, with_scale: bool
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Umeyama fits of S minimal samples given as rows, src and dst (5, 3, S) float32.
+
+    Solved in float64, with degeneracy judged at float32 precision as the samples are float32.
+    Returns scale (S,), R (3, 3, S), t (3, S) and valid (S,).
+    """
+    src, dst = sample_src.double(), sample_dst.double()
+    src_mean, dst_mean = src.mean(0), dst.mean(0)
+    x, y = src - src_mean, dst - dst_mean
+
+    def covariance(a: Tensor, b: Tensor) -> Tensor:
+        return (a.unsqueeze(2) * b.unsqueeze(1)).mean(0)  # (3, 3, S): mean of a b^T
+
+    return _similarity_from_moments(
+        src_mean, dst_mean, covariance(x, x), covariance(y, y), covariance(y, x), with_scale,
+        sample_src.dtype,
+    )
+
+
+def _inlier_refit(
+    points: Tensor, inliers: Tensor, with_scale: bool
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Umeyama on the inliers of each instance: points (B, 6, N) as rows (src over dst),
+    inliers (B, N) bool.
+
+    The moments come from one pass and one matrix product over the points, in their dtype (the
+    points are centred on their centroid, so the raw second moments lose little to
+    cancellation), and the fit from :func:`_similarity_from_moments`. Returns scale (B,),
+    R (B, 3, 3), t (B, 3) and valid (B,) in that dtype, NaN where not valid (fewer than 3
+    inliers, or coincident or collinear ones).
+    """
+    dtype = points.dtype
+    weights = inliers.to(dtype)
+    weighted = points * (weights / weights.sum(-1, keepdim=True).clamp_min(1)).unsqueeze(-2)
+    mean = weighted.sum(-1)  # (B, 6)
+    moments = torch.bmm(weighted, points.transpose(-1, -2))
+    moments -= mean.unsqueeze(-1) * mean.unsqueeze(-2)
+    rows = moments.double().permute(1, 2, 0)  # (6, 6, B)
+    mean = mean.double().transpose(0, 1)
+    scale, R, t, valid = _similarity_from_moments(
+        mean[:3], mean[3:], rows[:3, :3], rows[3:, 3:], rows[3:, :3], with_scale, dtype
+    )
+    valid &= inliers.sum(-1) >= MIN_POINTS
+    nan = torch.tensor(math.nan, dtype=dtype, device=points.device)
+    return (
+        torch.where(valid, scale.to(dtype), nan),
+        torch.where(valid[:, None, None], R.permute(2, 0, 1).to(dtype), nan),
+        torch.where(valid[:, None], t.transpose(0, 1).to(dtype), nan),
+        valid,
+    )
+
+
+def _score(
+    coefficients: Tensor, features: Tensor, active: Tensor | None, squared_limit: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Inlier counts and truncated squared residual sums of every hypothesis, shapes (A, H).
+
+    Args:
+        coefficients: hypotheses, shape (A, H, 18).
+        features: point features of all instances, shape (B, 18, N).
+        active: the A instances of ``features`` the hypotheses belong to, or None for all B.
+        squared_limit: squared inlier threshold of every hypothesis, shape (A, H).
+    """
+    n_active, hypotheses, _ = coefficients.shape
+    n_points = features.shape[-1]
+    # Blocks of instances whose (H, N) residuals stay in a core's cache on the CPU: the four
+    # passes over them (product, comparison, minimum, sums) then cost about half as much as over
+    # one residual tensor in memory. On a GPU one block keeps the launches few.
+    if features.device.type == "cpu":
+        block = max(1, _CPU_BLOCK_ELEMENTS // (hypotheses * n_points))
+    else:
+        block = n_active
+    block = min(block, n_active)
+    # Counts summed as floats are exact below 2^24 points.
+    count_dtype = torch.float32 if n_points < 1 << 24 else torch.float64
+    squared = features.new_empty((block, hypotheses, n_points))
+    below = torch.empty_like(squared)
+    count = features.new_empty((n_active, hypotheses), dtype=count_dtype)
+    truncated = features.new_empty((n_active, hypotheses))
+    for start in range(0, n_active, block):
+        stop = min(start + block, n_active)
+        rows = slice(0, stop - start)
+        if active is None:
+            block_features = features[start:stop]
+        else:
+            block_features = features.index_select(0, active[start:stop])
+        torch.bmm(coefficients[start:stop], block_features, out=squared[rows])
+        bound = squared_limit[start:stop].unsqueeze(-1)
+        torch.lt(squared[rows], bound, out=below[rows])
+        torch.sum(below[rows], -1, dtype=count_dtype, out=count[start:stop])
+        # sum(min(r^2, l^2)) = inlier residuals + l^2 per other point (invalid points have
+        # r^2 = inf): one pass where a masked sum needs two.
+        torch.minimum(squared[rows], bound, out=squared[rows])
+        torch.sum(squared[rows], -1, out=truncated[start:stop])
+    residual = truncated - (n_points - count).to(truncated.dtype) * squared_limit
+    return count.to(torch.int32), residual
 
 
 def ransac_umeyama(
@@ -243,6 +512,7 @@ def ransac_umeyama(
         >>> result.success.tolist(), [round(s, 3) for s in result.scale.tolist()]
         ([True, True], [0.3, 0.3])
     """
+    mask_given = mask is not None
     mask = _check_inputs(src, dst, mask)
     _check_options(threshold, confidence, max_iterations, min_inlier_ratio, chunk_size)
     if generator is not None and seed is not None:
@@ -253,10 +523,13 @@ def ransac_umeyama(
     batch, n_points = src.shape[:-2], src.shape[-2]
     dtype = torch.promote_types(torch.promote_types(src.dtype, dst.dtype), torch.float32)
     valid = mask.reshape(-1, n_points)
-    zero = torch.zeros((), dtype=dtype, device=src.device)
-    # Invalid points are zeroed so that they stay finite under weight 0.
-    src_flat = torch.where(valid.unsqueeze(-1), src.reshape(-1, n_points, 3).to(dtype), zero)
-    dst_flat = torch.where(valid.unsqueeze(-1), dst.reshape(-1, n_points, 3).to(dtype), zero)
+    src_flat = src.reshape(-1, n_points, 3).to(dtype)
+    dst_flat = dst.reshape(-1, n_points, 3).to(dtype)
+    if mask_given:
+        # Invalid points are zeroed so that they stay finite under weight 0.
+        zero = torch.zeros((), dtype=dtype, device=src.device)
+        src_flat = torch.where(valid.unsqueeze(-1), src_flat, zero)
+        dst_flat = torch.where(valid.unsqueeze(-1), dst_flat, zero)
     counts = valid.sum(-1)
     diameters = None if diameter is None else _diameters(diameter, batch, dtype, src.device)
 
@@ -301,29 +574,36 @@ def _ransac(
     diameters (B,) or None to estimate them."""
     n_instances, n_points = valid.shape
     device, dtype = src.device, src.dtype
-    keep = valid.to(dtype).unsqueeze(-1)
-    share = (keep / counts.clamp_min(1)[:, None, None]).transpose(-1, -2)  # (B, 1, N)
-    src_centre, dst_centre = share @ src, share @ dst  # (B, 1, 3)
+    all_valid = bool(valid.all())
+    # Both point sets as rows (B, 6, N): samples, features and the refit's moments are then
+    # contiguous slices.
+    points = torch.cat([src.transpose(-1, -2), dst.transpose(-1, -2)], dim=-2)
     # Centring keeps the expanded float32 residuals accurate; invalid points stay at zero.
-    src_centred = (src - src_centre) * keep
-    dst_centred = (dst - dst_centre) * keep
-    src_centre, dst_centre = src_centre.squeeze(-2), dst_centre.squeeze(-2)
+    if all_valid:
+        centre = points.mean(-1, keepdim=True)
+        points -= centre
+    else:
+        keep = valid.to(dtype).unsqueeze(-2)
+        centre = (points * keep).sum(-1, keepdim=True) / counts.clamp_min(1)[:, None, None]
+        points.sub_(centre).mul_(keep)
+    src_centre, dst_centre = centre[:, :3, 0], centre[:, 3:, 0]
     if diameters is None:
         # SPD's estimate: twice the largest distance of a valid point from the valid centroid.
-        diameters = 2.0 * src_centred.norm(dim=-1).amax(-1)
+        diameters = 2.0 * (points[:, :3] * points[:, :3]).sum(-2).amax(-1).sqrt()
 
     score = torch.float32
-    x, y = src_centred.to(score), dst_centred.to(score)
-    features = _point_features(x.transpose(-1, -2), y.transpose(-1, -2), valid)
+    x, y = points[:, :3].to(score), points[:, 3:].to(score)
+    features = _point_features(x, y, valid)
     limit = (threshold * diameters).to(score)
     # Valid points first, so that a position < counts is a valid point.
-    order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
+    order = None if all_valid else torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
 
     best_count = torch.full((n_instances,), -1, dtype=torch.int32, device=device)
     best_residual = torch.full((n_instances,), math.inf, dtype=score, device=device)
-    best_scale = torch.full((n_instances,), math.nan, dtype=score, device=device)
-    best_R = torch.full((n_instances, 3, 3), math.nan, dtype=score, device=device)
-    best_t = torch.full((n_instances, 3), math.nan, dtype=score, device=device)
+    best_scale = torch.full((n_instances,), math.nan, dtype=dtype, device=device)
+    best_R = torch.full((n_instances, 3, 3), math.nan, dtype=dtype, device=device)
+    best_t = torch.full((n_instances, 3), math.nan, dtype=dtype, device=device)
+    best_coefficients = torch.full((n_instances, 18), math.nan, dtype=score, device=device)
     needed = torch.where(counts >= SAMPLE_SIZE, max_iterations, 0)
     iterations = torch.zeros(n_instances, dtype=torch.long, device=device)
     done = 0
@@ -332,29 +612,32 @@ def _ransac(
         n_active = active.numel()
         if n_active == 0:
             break
+        everyone = n_active == n_instances
         hypotheses = min(
             chunk_size, max_iterations - done, max(1, _MAX_CHUNK_ELEMENTS // (n_active * n_points))
         )
-        positions = _sample_positions(counts[active], hypotheses, generator)
-        index = torch.gather(order[active], 1, positions.reshape(n_active, -1))
-        gather = index.unsqueeze(-1).expand(-1, -1, 3)
-        sample_shape = (n_active, hypotheses, SAMPLE_SIZE, 3)
-        sample_src = torch.gather(x[active], 1, gather).reshape(sample_shape)
-        sample_dst = torch.gather(y[active], 1, gather).reshape(sample_shape)
-        scale, R, t, fitted = umeyama_with_validity(
-            sample_src, sample_dst, with_scale=with_scale, check_finite=False
+        positions = _sample_positions(counts[active], hypotheses, generator).reshape(n_active, -1)
+        if order is not None:
+            positions = torch.gather(order[active], 1, positions)
+        gather = positions.unsqueeze(1).expand(-1, 3, -1)
+        active_x, active_y = (x, y) if everyone else (x[active], y[active])
+        # Samples as rows (5, 3, A * H): the fits are elementwise over all hypotheses.
+        samples = [
+            torch.gather(points, 2, gather)
+            .view(n_active, 3, hypotheses, SAMPLE_SIZE)
+            .permute(3, 1, 0, 2)
+            .reshape(SAMPLE_SIZE, 3, -1)
+            for points in (active_x, active_y)
+        ]
+        scale, R, t, fitted = _sample_fits(*samples, with_scale)
+        coefficients = _coefficient_rows(scale, R, t).to(score).transpose(0, 1)
+        coefficients = coefficients.reshape(n_active, hypotheses, 18)
+        fitted = fitted.view(n_active, hypotheses)
+        hypothesis_limit = limit[active].unsqueeze(-1) * scale.to(score).view(n_active, hypotheses)
+        squared_limit = hypothesis_limit**2
+        count, residual = _score(
+            coefficients, features, None if everyone else active, squared_limit
         )
-
-        # Most chunks run on every instance; skip the copy then.
-        active_features = features if n_active == n_instances else features[active]
-        squared = _pose_coefficients(scale, R, t) @ active_features  # (A, H, N)
-        squared_limit = (limit[active].unsqueeze(-1) * scale) ** 2  # (A, H)
-        bound = squared_limit.unsqueeze(-1)
-        count = (squared < bound).sum(-1, dtype=torch.int32)
-        # sum(min(r^2, l^2)) = inlier residuals + l^2 per other point (invalid points have
-        # r^2 = inf): two passes over the residuals where a masked sum needs three.
-        truncated = torch.minimum(squared, bound).sum(-1)
-        residual = truncated - (n_points - count) * squared_limit
         count = torch.where(fitted, count, -1)
 
         top = count.amax(-1, keepdim=True)
@@ -366,13 +649,14 @@ def _ransac(
             | ((chunk_count == best_count[active]) & (chunk_residual < best_residual[active]))
         )
         winners = active[better]
-        pick = pick.squeeze(-1)[better]
         rows = torch.nonzero(better).squeeze(-1)
+        chosen = rows * hypotheses + pick.squeeze(-1)[better]  # flat hypothesis index
         best_count[winners] = chunk_count[better]
         best_residual[winners] = chunk_residual[better]
-        best_scale[winners] = scale[rows, pick]
-        best_R[winners] = R[rows, pick]
-        best_t[winners] = t[rows, pick]
+        best_scale[winners] = scale[chosen].to(dtype)
+        best_R[winners] = R[:, :, chosen].permute(2, 0, 1).to(dtype)
+        best_t[winners] = t[:, chosen].transpose(0, 1).to(dtype)
+        best_coefficients[winners] = coefficients.reshape(-1, 18)[chosen]
 
         done += hypotheses
         iterations[active] = done
@@ -383,15 +667,13 @@ def _ransac(
 
     found = best_count >= 0
     # The winner's inliers, from its coefficients (NaN ones, where none was found, give False).
-    squared = (_pose_coefficients(best_scale, best_R, best_t).unsqueeze(-2) @ features).squeeze(-2)
-    inliers = (squared < ((limit * best_scale) ** 2).unsqueeze(-1)) & found.unsqueeze(-1)
-    scale, R, t, refitted = umeyama_with_validity(
-        src_centred, dst_centred, inliers.to(dtype), with_scale, check_finite=False
-    )
+    squared = (best_coefficients.unsqueeze(-2) @ features).squeeze(-2)
+    inliers = (squared < ((limit * best_scale.to(score)) ** 2).unsqueeze(-1)) & found.unsqueeze(-1)
+    scale, R, t, refitted = _inlier_refit(points, inliers, with_scale)
     # Fall back to the winning hypothesis where the refit is degenerate.
-    scale = torch.where(refitted, scale, best_scale.to(dtype))
-    R = torch.where(refitted[:, None, None], R, best_R.to(dtype))
-    t = torch.where(refitted[:, None], t, best_t.to(dtype))
+    scale = torch.where(refitted, scale, best_scale)
+    R = torch.where(refitted[:, None, None], R, best_R)
+    t = torch.where(refitted[:, None], t, best_t)
     # Back from centred coordinates: dst = s R (src - cs) + t + cd.
     t = t + dst_centre - scale.unsqueeze(-1) * (R @ src_centre.unsqueeze(-1)).squeeze(-1)
     inlier_ratio = inliers.sum(-1, dtype=torch.int32) / counts.clamp_min(1)

@@ -1,10 +1,17 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 
+from posenet.geometry import ransac
 from posenet.geometry.procrustes import umeyama
-from posenet.geometry.ransac import RansacResult, ransac_umeyama
+from posenet.geometry.ransac import (
+    RansacResult,
+    _horn_rotations,
+    _similarity_from_moments,
+    ransac_umeyama,
+)
 from posenet.geometry.rotations import geodesic_distance, random_rotations
 
 DTYPES = [torch.float32, torch.float64]
@@ -236,3 +243,77 @@ def test_bad_inputs_raise(kwargs, message):
     args = {"src": torch.randn(2, 50, 3), "dst": torch.randn(2, 50, 3)} | kwargs
     with pytest.raises(ValueError, match=message):
         ransac_umeyama(**args)
+
+
+def _svd_rotation(M):
+    """Oracle: the determinant-corrected SVD solution of max <R, M> over SO(3), numpy float64."""
+    U, S, Vt = np.linalg.svd(M)
+    d = np.sign(np.linalg.det(U @ Vt))
+    return U @ np.diag([1.0, 1.0, d]) @ Vt, S[0] + S[1] + d * S[2]
+
+
+def _matrices_with_singular_values(values, seed):
+    gen = torch.Generator().manual_seed(seed)
+    U = random_rotations(len(values), generator=gen, dtype=torch.float64)
+    V = random_rotations(len(values), generator=gen, dtype=torch.float64)
+    return U @ torch.diag_embed(torch.tensor(values, dtype=torch.float64)) @ V.transpose(-1, -2)
+
+
+def test_closed_form_rotations_match_the_svd_oracle():
+    gen = torch.Generator().manual_seed(40)
+    generic = torch.randn(200, 3, 3, generator=gen, dtype=torch.float64) * 3.0
+    # Planar point sets (rank 2), reflections (det < 0), and close singular values.
+    special = _matrices_with_singular_values(
+        [[2.0, 1.0, 0.0], [1.0, 0.4, -0.3], [1.0, 1.0, 0.2], [1.0, 0.3, -0.299], [5.0, 5.0, 5.0]],
+        41,
+    )
+    matrices = torch.cat([generic, special])
+    R, value, ambiguous = _horn_rotations(matrices.permute(1, 2, 0).contiguous())
+    R = R.permute(2, 0, 1)
+    assert not bool(ambiguous.any())
+    for b, M in enumerate(matrices.numpy()):
+        R_oracle, value_oracle = _svd_rotation(M)
+        np.testing.assert_allclose(R[b].numpy(), R_oracle, atol=1e-9)
+        np.testing.assert_allclose(float(value[b]), value_oracle, rtol=1e-12)
+    torch.testing.assert_close(torch.linalg.det(R), torch.ones(len(R), dtype=torch.float64))
+
+
+def test_ambiguous_closed_form_falls_back_to_an_optimal_rotation():
+    # s2 = s3 with det < 0: every rotation about the first singular axis pair is optimal, and
+    # the adjugate of Horn's matrix vanishes.
+    M = _matrices_with_singular_values([[1.0, 0.5, -0.5], [2.0, 1e-12, 0.0]], 42)
+    rows = M.permute(1, 2, 0).contiguous()
+    _, _, ambiguous = _horn_rotations(rows)
+    assert ambiguous.tolist() == [True, True]
+    zero = torch.zeros(3, 2, dtype=torch.float64)
+    spread = torch.eye(3, dtype=torch.float64).unsqueeze(-1).expand(3, 3, 2)
+    _, R, _, valid = _similarity_from_moments(
+        zero, zero, spread, spread, rows, False, torch.float64
+    )
+    R = R.permute(2, 0, 1)
+    assert bool(valid.all())
+    for b in range(2):
+        _, value_oracle = _svd_rotation(M[b].numpy())
+        assert math.isclose(float((R[b] * M[b]).sum()), value_oracle, rel_tol=1e-9)
+        torch.testing.assert_close(R[b] @ R[b].T, torch.eye(3, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_refit_equals_umeyama_on_the_returned_inliers(dtype):
+    src, dst, *_ = _nocs_problem((6,), 800, 0.3, seed=43, dtype=dtype, noise=0.003)
+    result = ransac_umeyama(src, dst, seed=44)
+    scale, R, t = umeyama(src, dst, weights=result.inliers.to(dtype))
+    tolerance = {torch.float32: 1e-4, torch.float64: 1e-10}[dtype]
+    torch.testing.assert_close(result.scale, scale, rtol=tolerance, atol=0)
+    torch.testing.assert_close(result.R, R, rtol=0, atol=tolerance)
+    torch.testing.assert_close(result.t, t, rtol=0, atol=tolerance)
+
+
+def test_cpu_blocks_do_not_change_the_result(monkeypatch):
+    src, dst, *_ = _nocs_problem((5,), 700, 0.5, seed=45)
+    mask = torch.rand(5, 700, generator=torch.Generator().manual_seed(46)) < 0.9
+    whole = ransac_umeyama(src, dst, mask=mask, seed=47)
+    monkeypatch.setattr(ransac, "_CPU_BLOCK_ELEMENTS", 1)
+    one_by_one = ransac_umeyama(src, dst, mask=mask, seed=47)
+    for name in ("scale", "R", "t", "inliers", "iterations", "success"):
+        assert torch.equal(getattr(whole, name), getattr(one_by_one, name)), name
