@@ -25,8 +25,6 @@ Convention:
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -38,21 +36,12 @@ from posenet.assets.model import ObjectModel
 from posenet.data.dataset import SceneDataset, nocs_from_coords
 from posenet.data.dataset_config import SPLIT_NAMES
 from posenet.data.labels import bounding_box, object_coordinates
-from posenet.data.scene_format import SceneFormatError, read_rgb, write_json
+from posenet.data.scene_format import SceneFormatError, read_json, read_rgb, write_json, write_png
 
 __all__ = ["IMAGES_PER_SCENE", "BopScenes", "export_bop"]
 
 IMAGES_PER_SCENE = 1000
 _MM = 1000.0
-
-
-def _write_png(path: Path, image: np.ndarray) -> None:
-    ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise SceneFormatError(f"{path}: PNG encoding failed")
-    tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, path)
 
 
 def _depth_scale(depth: np.ndarray) -> float:
@@ -98,17 +87,17 @@ def _export_bop_scene(dataset, native_ids: Sequence[int], directory: Path) -> No
     for im_id, scene in enumerate(native_ids):
         item = dataset[position[scene]]
         scale = _depth_scale(item["depth"])
-        _write_png(directory / "rgb" / f"{im_id:06d}.png", np.ascontiguousarray(item["rgb"][..., ::-1]))
+        write_png(directory / "rgb" / f"{im_id:06d}.png", cv2.cvtColor(item["rgb"], cv2.COLOR_RGB2BGR))
         depth = np.clip(np.rint(item["depth"] * _MM / scale), 0, 65535).astype(np.uint16)
-        _write_png(directory / "depth" / f"{im_id:06d}.png", depth)
+        write_png(directory / "depth" / f"{im_id:06d}.png", depth)
         cameras[str(im_id)] = {"cam_K": item["K"].reshape(-1).tolist(), "depth_scale": scale}
         gt, info = [], []
         for gt_id, obj in enumerate(item["objects"]):
             visible = item["mask"] == obj["instance_id"]
             amodal = item["amodal"][obj["instance_id"] - 1]
             name = f"{im_id:06d}_{gt_id:06d}.png"
-            _write_png(directory / "mask" / name, amodal.astype(np.uint8) * 255)
-            _write_png(directory / "mask_visib" / name, visible.astype(np.uint8) * 255)
+            write_png(directory / "mask" / name, amodal.astype(np.uint8) * 255)
+            write_png(directory / "mask_visib" / name, visible.astype(np.uint8) * 255)
             gt.append({"obj_id": int(obj["obj_id"]), "cam_R_m2c": obj["R"].reshape(-1).tolist(),
                        "cam_t_m2c": (obj["t"] * _MM).tolist()})
             info.append({
@@ -124,15 +113,6 @@ def _export_bop_scene(dataset, native_ids: Sequence[int], directory: Path) -> No
     write_json(directory / "scene_camera.json", cameras)
     write_json(directory / "scene_gt.json", gts)
     write_json(directory / "scene_gt_info.json", infos)
-
-
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneFormatError(f"{path}: file is missing") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise SceneFormatError(f"{path}: not a readable JSON file ({err})") from None
 
 
 def _read_png(path: Path, flags: int) -> np.ndarray:
@@ -184,9 +164,9 @@ class BopScenes:
         if scene not in self._scene_files:
             info_path = scene / "scene_gt_info.json"
             self._scene_files[scene] = (
-                _read_json(scene / "scene_gt.json"),
-                _read_json(scene / "scene_camera.json"),
-                _read_json(info_path) if info_path.is_file() else None,
+                read_json(scene / "scene_gt.json"),
+                read_json(scene / "scene_camera.json"),
+                read_json(info_path) if info_path.is_file() else None,
             )
         return self._scene_files[scene]
 

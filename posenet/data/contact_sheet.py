@@ -12,13 +12,13 @@ id, black background) and the NOCS map as colours (R, G, B = x, y, z), black bac
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from posenet.data.dataset import SceneDataset
+from posenet.data.scene_format import write_png
 
 __all__ = ["contact_sheet", "main", "write_contact_sheet"]
 
@@ -84,12 +84,7 @@ def write_contact_sheet(root: str | Path, out: str | Path, num: int = 6, split: 
     sheet = contact_sheet(SceneDataset(root, split=split), num)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(sheet[..., ::-1]))
-    if not ok:
-        raise ValueError(f"out: PNG encoding failed for {out}")
-    tmp = out.with_name(f".tmp-{out.name}-{os.getpid()}")
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, out)
+    write_png(out, cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), compression=6)
     return out
 
 

@@ -12,8 +12,10 @@ A dataset config (``configs/dataset/*.yaml``) has these groups; every key is opt
     depth_sensor    {enabled, DepthSensorModel fields}  (posenet.render.depth_sensor), off by default
     splits          {train, val, test}        scene fractions, summing to 1
     labels          {handle_min_pixels, handle_min_fraction}
-    storage         {png_compression, depth_compression}   zlib level of rgb.png (0-9),
-                                              deflate the depth maps (bool)
+    storage         {png_compression, depth_compression}   zlib level of rgb.png (0-9; 0,
+                                              the default, is fastest: 1 makes files 4x smaller
+                                              for ~9 ms more per 640x480 image), and whether
+                                              to deflate the depth maps (default false)
 
 :meth:`DatasetConfig.to_dict` gives the normalised form that dataset.json records; reading it
 back with :meth:`DatasetConfig.from_mapping` gives the same configuration.
@@ -176,7 +178,7 @@ class DatasetConfig:
         unknown = sorted(set(storage) - {"png_compression", "depth_compression"})
         if unknown:
             raise ValueError(f"storage: unknown keys {unknown}; valid keys are ['depth_compression', 'png_compression']")
-        png_compression = int(storage.get("png_compression", 1))
+        png_compression = int(storage.get("png_compression", 0))
         if not 0 <= png_compression <= 9:
             raise ValueError(f"storage.png_compression: expected 0..9, got {png_compression}")
         return cls(

@@ -19,8 +19,10 @@ Guarantees:
   restart with the same config and seed removes unfinished temporary directories and renders
   only the scenes that are missing; a larger ``num_scenes`` extends the dataset.
 - **Parallel**: ``workers > 1`` renders in processes of the ``spawn`` context, each with its
-  own pyrender OffscreenRenderer; ``LP_NUM_THREADS`` (Mesa llvmpipe's rasteriser threads) is
-  set to ``cpu_count // workers`` in each unless the user set it.
+  own pyrender OffscreenRenderer. Unless the user set it, ``LP_NUM_THREADS`` (Mesa llvmpipe's
+  rasteriser threads) is ``cpu_count // workers`` in each worker, or 0 (rasterise in the
+  calling thread) when that is 1: a single rasteriser thread only adds hand-off costs, about a
+  tenth of the CPU time per image.
 """
 
 from __future__ import annotations
@@ -197,7 +199,8 @@ def generate_dataset(
                 job(index)
                 bar.update(1)
         else:
-            threads = max(1, (os.cpu_count() or 1) // int(workers))
+            share = (os.cpu_count() or 1) // int(workers)
+            threads = share if share > 1 else 0
             context = multiprocessing.get_context("spawn")
             with context.Pool(int(workers), initializer=_init_worker, initargs=(str(root), threads)) as pool:
                 for _ in pool.imap_unordered(_render_in_worker, pending, chunksize=1):

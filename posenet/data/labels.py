@@ -3,7 +3,7 @@
 Convention:
     - Object coordinates are exact floats: the label-pass depth at each pixel centre is
       back-projected with the OpenCV ``K`` (pixel ``(u, v)`` -> ``z K^-1 [u, v, 1]``) and mapped
-      through the inverse pose, ``p = R^T (x - t)``, in float64, stored as float32 metres.
+      through the inverse pose, ``p = R^T (x - t)``, as float32 metres (see object_coordinates).
     - Boxes are BOP's ``(x, y, w, h)`` in pixels over the mask's pixels, clipped to the image
       (``w = x_max - x_min + 1``); ``[-1, -1, 0, 0]`` for an empty mask. ``bbox_visib`` comes from
       the visible mask, ``bbox_obj`` from the amodal mask.
@@ -48,6 +48,35 @@ def bounding_box(mask: np.ndarray) -> list[int]:
     return [int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)]
 
 
+def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
+                       translations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns and (F, 3) float32 object coordinates of the pixels with ``mask > 0``, in
+    row-major order; see :func:`object_coordinates`."""
+    depth = np.asarray(depth)
+    mask = np.asarray(mask)
+    if depth.shape != mask.shape or depth.ndim != 2:
+        raise ValueError(f"depth, mask: expected equal (H, W) shapes, got {depth.shape} and {mask.shape}")
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    translations = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    K = np.asarray(K, dtype=np.float64)
+    v, u = np.nonzero(mask)
+    ids = mask[v, u].astype(np.int64)
+    if ids.size and ids.max() > len(rotations):
+        raise ValueError(f"mask: instance id {ids.max()} has no pose ({len(rotations)} given)")
+    z = depth[v, u].astype(np.float32)
+    if np.any(z <= 0):
+        raise ValueError(f"depth: expected depth > 0 on every pixel of the mask, got {np.count_nonzero(z <= 0)} without")
+    # p = R^T (z K^-1 [u, v, 1] - t) = z (ray_u R[0] + ray_v R[1] + R[2]) - R^T t, with the rows
+    # R[i] of each pixel's rotation looked up by instance id (0 is a dummy for the table).
+    table = np.concatenate([np.zeros((1, 4, 3)), np.concatenate(
+        [rotations, np.einsum("kij,ki->kj", rotations, translations)[:, None]], axis=1)], axis=0).astype(np.float32)
+    rows = table[ids]  # (F, 4, 3): R[0], R[1], R[2], R^T t
+    ray_u = ((u - K[0, 2]) / K[0, 0]).astype(np.float32)
+    ray_v = ((v - K[1, 2]) / K[1, 1]).astype(np.float32)
+    direction = ray_u[:, None] * rows[:, 0] + ray_v[:, None] * rows[:, 1] + rows[:, 2]
+    return v, u, z[:, None] * direction - rows[:, 3]
+
+
 def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
                        translations: np.ndarray) -> np.ndarray:
     """CAD-frame coordinates of every pixel of an instance-id mask.
@@ -64,35 +93,12 @@ def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
 
     Convention:
         ``x = z K^-1 [u, v, 1]`` at integer pixel centres, then ``p = R^T (x - t)``, evaluated
-        in float64 as ``p = z (R^T K^-1 [u, v, 1]) - R^T t`` over each instance's bounding box.
+        as ``p = z (R^T K^-1 [u, v, 1]) - R^T t`` in float32 (relative error ~1e-7: a tenth of
+        a micrometre at a metre).
     """
-    depth = np.asarray(depth)
-    mask = np.asarray(mask)
-    if depth.shape != mask.shape or depth.ndim != 2:
-        raise ValueError(f"depth, mask: expected equal (H, W) shapes, got {depth.shape} and {mask.shape}")
-    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    translations = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
-    K = np.asarray(K, dtype=np.float64)
-    H, W = mask.shape
-    ray_x = (np.arange(W) - K[0, 2]) / K[0, 0]
-    ray_y = (np.arange(H) - K[1, 2]) / K[1, 1]
-    out = np.zeros((H, W, 3), dtype=np.float32)
-    counts = np.bincount(mask.ravel().astype(np.int64))
-    if len(counts) - 1 > len(rotations):
-        raise ValueError(f"mask: instance id {len(counts) - 1} has no pose ({len(rotations)} given)")
-    for k in np.flatnonzero(counts[1:]) + 1:
-        x, y, w, h = bounding_box(mask == k)
-        rows, cols = slice(y, y + h), slice(x, x + w)
-        selected = mask[rows, cols] == k
-        z = depth[rows, cols].astype(np.float64)
-        if np.any(z[selected] <= 0):
-            raise ValueError(f"depth: expected depth > 0 on every pixel of instance {int(k)}")
-        R, t = rotations[k - 1], translations[k - 1]
-        # R^T K^-1 [u, v, 1] is separable in u and v: (3, h, w) by broadcasting.
-        direction = (R[0][:, None, None] * ray_x[None, None, cols] + R[1][:, None, None] * ray_y[None, rows, None]
-                     + R[2][:, None, None])
-        points = z[None] * direction - (R.T @ t)[:, None, None]
-        out[rows, cols][selected] = np.moveaxis(points, 0, -1)[selected]
+    v, u, points = _pixel_coordinates(depth, mask, K, rotations, translations)
+    out = np.zeros((*np.shape(mask), 3), dtype=np.float32)
+    out[v, u] = points
     return out
 
 
@@ -223,9 +229,9 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
             f"got {render.amodal.shape[0]}"
         )
     mask = instance_map.astype(np.uint8)
-    coords_image = object_coordinates(render.depth, mask, scene.K,
-                                      np.array([o.R for o in objects]).reshape(-1, 3, 3),
+    _, _, coords = _pixel_coordinates(render.depth, mask, scene.K, np.array([o.R for o in objects]).reshape(-1, 3, 3),
                                       np.array([o.t for o in objects]).reshape(-1, 3))
+    ids = mask[mask > 0]
     labels = []
     for k, obj in enumerate(objects):
         visible = mask == obj.instance_id
@@ -243,7 +249,7 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
                 bbox_visib=bounding_box(visible),
                 bbox_obj=bounding_box(render.amodal[k]),
                 handle_visible=None if obj.model.category != "mug" else handle_visible(
-                    obj.model, coords_image[visible], handle_min_pixels, handle_min_fraction),
+                    obj.model, coords[ids == obj.instance_id], handle_min_pixels, handle_min_fraction),
             )
         )
     depth = render.depth.astype(np.float32)
@@ -252,7 +258,7 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
         mask=mask,
         depth=depth,
         depth_clean=depth,
-        coords=coords_image[mask > 0],
+        coords=coords,
         amodal=render.amodal,
         objects=labels,
         table_normal=None if scene.table is None else scene.table.normal,

@@ -18,7 +18,6 @@ Convention:
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
@@ -26,7 +25,7 @@ import numpy as np
 
 from posenet.assets.categories import CATEGORY_IDS
 from posenet.data.dataset import SceneDataset
-from posenet.data.scene_format import SceneFormatError
+from posenet.data.scene_format import write_png, write_text
 
 __all__ = ["MASK_BACKGROUND", "decode_coord_png", "encode_coord_png", "export_nocs"]
 
@@ -64,15 +63,6 @@ def decode_coord_png(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    ok, data = cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise SceneFormatError(f"{path}: PNG encoding failed")
-    tmp = path.with_name(f".tmp-{path.name}-{os.getpid()}")
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, path)
-
-
 def export_nocs(root: str | Path, output_dir: str | Path) -> Path:
     """Write a native dataset in the NOCS CAMERA layout (see the module docstring).
 
@@ -95,15 +85,12 @@ def export_nocs(root: str | Path, output_dir: str | Path) -> Path:
         mask = item["mask"]
         if mask.max(initial=0) >= MASK_BACKGROUND:
             raise ValueError(f"root: scene {stem} has instance id {mask.max()}, beyond NOCS's 8-bit mask")
-        _write_png(folder / f"{stem}_color.png", np.ascontiguousarray(item["rgb"][..., ::-1]))
+        write_png(folder / f"{stem}_color.png", cv2.cvtColor(item["rgb"], cv2.COLOR_RGB2BGR))
         depth_mm = np.clip(np.rint(item["depth"] * 1000.0), 0, 65535).astype(np.uint16)
-        _write_png(folder / f"{stem}_depth.png", depth_mm)
-        _write_png(folder / f"{stem}_mask.png", np.where(mask > 0, mask, MASK_BACKGROUND).astype(np.uint8))
+        write_png(folder / f"{stem}_depth.png", depth_mm)
+        write_png(folder / f"{stem}_mask.png", np.where(mask > 0, mask, MASK_BACKGROUND).astype(np.uint8))
         coord = encode_coord_png(item["nocs"], mask)
-        _write_png(folder / f"{stem}_coord.png", np.ascontiguousarray(coord[..., ::-1]))
+        write_png(folder / f"{stem}_coord.png", cv2.cvtColor(coord, cv2.COLOR_RGB2BGR))
         lines = [f"{o['instance_id']} {CATEGORY_IDS.get(o['category'], 0)} {o['name']}" for o in item["objects"]]
-        meta = folder / f"{stem}_meta.txt"
-        tmp = meta.with_name(f".tmp-{meta.name}-{os.getpid()}")
-        tmp.write_text("\n".join(lines) + "\n")
-        os.replace(tmp, meta)
+        write_text(folder / f"{stem}_meta.txt", "\n".join(lines) + "\n")
     return out

@@ -314,7 +314,7 @@ def remove_partial_scenes(root: str | Path) -> int:
 
 # ---------------------------------------------------------------------------------------- scenes
 def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabels, split: str,
-                png_compression: int = 1, depth_compression: bool = False) -> Path:
+                png_compression: int = 0, depth_compression: bool = False) -> Path:
     """Write one scene atomically.
 
     Args:
@@ -323,7 +323,8 @@ def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabe
         rgb: (H, W, 3) uint8 RGB image.
         labels: the scene's labels.
         split: ``"train"``, ``"val"`` or ``"test"``.
-        png_compression: zlib level of the PNG (0-9); 1 is fast and nearly as small.
+        png_compression: zlib level of the PNG (0-9): 0 stores (about 2 ms and 900 KB at
+            640x480), 1 compresses about 4x for about 9 ms more.
         depth_compression: deflate the depth maps (slower, about a third smaller).
 
     Returns:

@@ -22,6 +22,7 @@ from posenet.render.scene import LIGHT_KINDS, Light, SurfaceMaterial
 
 __all__ = [
     "BACKGROUND_KINDS",
+    "TEXTURE_BANK_SIZE",
     "TEXTURE_KINDS",
     "BackgroundImages",
     "RandomizationConfig",
@@ -30,6 +31,7 @@ __all__ = [
     "random_color",
     "sample_lights",
     "sample_material",
+    "texture_bank",
 ]
 
 TEXTURE_KINDS = ("stripes", "checker", "noise")
@@ -182,6 +184,25 @@ def procedural_texture(kind: str, rng: np.random.Generator, size: int = 128) -> 
     return _to_uint8(a + (b - a) * weight[..., None])
 
 
+TEXTURE_BANK_SIZE = 64
+_BANKS: dict[str, tuple[np.ndarray, ...]] = {}
+
+
+def texture_bank(kind: str) -> tuple[np.ndarray, ...]:
+    """``TEXTURE_BANK_SIZE`` textures of ``kind`` (128x128), the same in every process.
+
+    Materials draw their pattern from this bank instead of generating one per surface: the
+    bank is built once per process from a fixed seed (about 0.1 s per kind), which takes the
+    texture synthesis out of every image's cost without losing determinism.
+    """
+    if kind not in _BANKS:
+        if kind not in TEXTURE_KINDS:
+            raise ValueError(f"kind: unknown texture kind {kind!r}; expected one of {list(TEXTURE_KINDS)}")
+        rng = np.random.default_rng([0x7E47, TEXTURE_KINDS.index(kind)])
+        _BANKS[kind] = tuple(procedural_texture(kind, rng) for _ in range(TEXTURE_BANK_SIZE))
+    return _BANKS[kind]
+
+
 def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple[int, int]) -> np.ndarray:
     """A synthetic background image.
 
@@ -207,13 +228,15 @@ def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple
         coarse = _to_uint8(a + (b - a) * w[..., None])
         return cv2.resize(coarse, (W, H), interpolation=cv2.INTER_LINEAR)
     if kind == "noise":
-        # Two octaves of smooth colour noise: coarse blotches plus finer, fainter detail.
+        # Two octaves of smooth colour noise, combined at a quarter of the size and enlarged
+        # once: coarse blotches plus finer, fainter detail.
+        h, w = max(2, H // 4), max(2, W // 4)
         cells = int(rng.integers(3, 12))
         coarse = _to_uint8(rng.uniform(0, 1, size=(cells, max(2, cells * W // max(H, 1)), 3)))
         fine = _to_uint8(rng.uniform(0.4, 0.6, size=(cells * 6, max(2, cells * 6 * W // max(H, 1)), 3)))
-        img = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_CUBIC)
-        detail = cv2.resize(fine, (W, H), interpolation=cv2.INTER_LINEAR)
-        return cv2.addWeighted(img, 1.0, detail, 0.5, -0.5 * 127.5)
+        small = cv2.addWeighted(cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC), 1.0,
+                                cv2.resize(fine, (w, h), interpolation=cv2.INTER_LINEAR), 0.5, -0.5 * 127.5)
+        return cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
     img = np.empty((H, W, 3), dtype=np.uint8)
     img[:] = _to_uint8(random_color(rng))
     scale = max(H, W)
@@ -332,26 +355,22 @@ def sample_material(config: RandomizationConfig, rng: np.random.Generator, table
         table: a table top: always textured, with ``config.table_texture_period``.
 
     Returns:
-        the material; a texture comes with random planar projection axes whose period is in
-        ``config.texture_period`` (or ``table_texture_period``).
+        the material; a texture is one of :func:`texture_bank`'s patterns under a light random
+        tint, at a random angle, with a period in ``config.texture_period`` (or
+        ``table_texture_period``).
     """
     probability = 1.0 if table else config.texture_probability
     period = config.table_texture_period if table else config.texture_period
     color = random_color(rng)
     metallic = float(rng.uniform(*config.metallic))
     roughness = float(rng.uniform(*config.roughness))
-    texture = axes = None
+    texture, scale, angle = None, 10.0, 0.0
     if rng.uniform() < probability:
         kind = config.texture_kinds[int(rng.integers(len(config.texture_kinds)))]
-        texture = procedural_texture(kind, rng)
-        if table:
-            # The table top is its frame's x-z plane: rotate the pattern within it.
-            angle = rng.uniform(0, np.pi)
-            q = np.array([[np.cos(angle), 0.0, np.sin(angle)], [-np.sin(angle), 0.0, np.cos(angle)]]).T
-        else:
-            # Two orthonormal directions, so the pattern is a planar projection without shear.
-            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        axes = q[:, :2].T / rng.uniform(*period)
-        color = np.ones(3)
-    return SurfaceMaterial(base_color=tuple(float(c) for c in color), metallic=metallic,
-                           roughness=roughness, texture=texture, texture_axes=axes)
+        texture = texture_bank(kind)[int(rng.integers(TEXTURE_BANK_SIZE))]
+        scale = 1.0 / rng.uniform(*period)
+        angle = rng.uniform(0, 2 * np.pi)
+        # A light tint multiplies the pattern, so a bank of patterns gives many looks.
+        color = random_color(rng, saturation=(0.0, 0.4), value=(0.7, 1.0))
+    return SurfaceMaterial(base_color=tuple(float(c) for c in color), metallic=metallic, roughness=roughness,
+                           texture=texture, texture_scale=float(scale), texture_angle=float(angle))

@@ -26,6 +26,7 @@ so use :func:`shared_renderer`, which creates it lazily in the calling process a
 from __future__ import annotations
 
 import os
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -41,12 +42,17 @@ from pyrender.shader_program import ShaderProgramCache  # noqa: E402
 
 from posenet.render.scene import PlacedObject, SceneDescription, SurfaceMaterial, TablePlane  # noqa: E402
 
-__all__ = ["LabelRender", "SceneRenderer", "shared_renderer"]
+__all__ = ["LabelRender", "SceneRenderer", "crease_normals", "shared_renderer"]
 
 _SHADER_DIR = Path(__file__).resolve().parent / "shaders"
 _OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
-_MESH_CACHE_SIZE = 1024
+_MESH_CACHE_SIZE = 512
 _TABLE_GRID = 16
+# Textures are a planar projection of the object frame onto this plane (rows: u and v axes,
+# orthonormal). Its normal (1, 1, 1) / sqrt(3) is oblique to every axis-aligned face, so no box
+# face is textured edge-on; per image, the material rotates and scales the pattern in the plane.
+_TEXTURE_PLANE = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, -2.0]]) / np.sqrt([[2.0], [6.0]])
+_HIDDEN_MATERIAL = pyrender.MetallicRoughnessMaterial(doubleSided=False)
 
 
 @dataclass
@@ -67,22 +73,49 @@ class LabelRender:
 
 
 class _Readback(Renderer):
-    """pyrender's renderer with a leaner framebuffer read-back.
+    """pyrender's renderer with leaner label passes and read-back.
 
-    pyrender always reads and linearises depth, with boolean-index numpy passes; posenet's lit
-    pass needs no depth, and its label pass needs depth converted in a few whole-array
-    operations. Together this saves about a tenth of a frame's time on llvmpipe. Only
-    ``_read_main_framebuffer`` differs; the framebuffers are pyrender's own.
+    - Label passes (``RenderFlags.SEG``) draw straight into pyrender's single-sample
+      framebuffer: pyrender draws them into its 4x multisampled one with multisampling off, so
+      every sample holds the pixel-centre value anyway, and then pays for clearing and resolving
+      four samples per pixel.
+    - pyrender always reads and linearises depth with boolean-index numpy passes; posenet's lit
+      pass needs no depth, and its label passes convert depth in a few whole-array operations.
+
+    - Hidden meshes (models the current image does not use) are skipped before the depth sort,
+      which would otherwise pose every cached model in every pass.
+    - The GL context is synchronised with the scene (meshes and textures added or deleted) only
+      after :class:`SceneRenderer` changed the scene (``scene_changed``), not in every pass:
+      pyrender walks every cached mesh's material for that.
+
+    Only these four methods differ; the framebuffers are pyrender's own.
     """
+
+    scene_changed = True
+
+    def _update_context(self, scene, flags):
+        if self.scene_changed:
+            super()._update_context(scene, flags)
+            self.scene_changed = False
+
+    def _sorted_mesh_nodes(self, scene):
+        camera = scene.get_pose(scene.main_camera_node)[:3, 3]
+        shown = [node for node in scene.mesh_nodes if node.mesh.is_visible]
+        # Opaque far to near, then transparent far to near, as pyrender does.
+        return sorted(shown, key=lambda n: (n.mesh.is_transparent, -np.linalg.norm(scene.get_pose(n)[:3, 3] - camera)))
+
+    def _configure_forward_pass_viewport(self, flags):
+        super()._configure_forward_pass_viewport(flags)
+        if flags & RenderFlags.SEG and flags & RenderFlags.OFFSCREEN:
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
 
     def _read_main_framebuffer(self, scene, flags):
         width, height = self._main_fb_dims
-        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
-        GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
-        GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
         label_pass = bool(flags & RenderFlags.SEG)
-        if label_pass:
-            GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_DEPTH_BUFFER_BIT, GL.GL_NEAREST)
+        if not label_pass:
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
+            GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
         channels, fmt = (4, GL.GL_RGBA) if flags & RenderFlags.RGBA else (3, GL.GL_RGB)
         color = np.frombuffer(GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE), dtype=np.uint8)
@@ -116,19 +149,59 @@ class _MeshBuffers:
     faces: np.ndarray  # (F, 3) uint32
 
 
-def _mesh_buffers(model_mesh, crease_aware: bool = True) -> _MeshBuffers:
-    if crease_aware:
-        # Smooth on curved parts, sharp on box edges. Splitting vertices moves no position, so
-        # the label geometry is unchanged. trimesh takes ~10 ms per mesh for this: done once per
-        # model and cached.
-        shaded = model_mesh.smooth_shaded
-        positions = np.asarray(shaded.vertices, dtype=np.float32)
-        normals = np.asarray(shaded.vertex_normals, dtype=np.float32)
-        faces = np.asarray(shaded.faces, dtype=np.uint32)
-    else:
-        positions = np.asarray(model_mesh.vertices, dtype=np.float32)
-        normals = np.asarray(model_mesh.vertex_normals, dtype=np.float32)
-        faces = np.asarray(model_mesh.faces, dtype=np.uint32)
+def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 30.0
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vertex normals that are smooth across gentle bends and sharp across creases.
+
+    Each face corner gets the area-weighted mean normal of the faces around its vertex whose
+    normals are within ``crease_deg`` of its own face's; corners of a vertex that end up with
+    the same normal share one output vertex.
+
+    Args:
+        vertices: (V, 3) positions.
+        faces: (F, 3) vertex indices, counter-clockwise seen from outside.
+        crease_deg: largest angle between face normals that is smoothed over.
+
+    Returns:
+        positions (V', 3), unit normals (V', 3) and faces (F, 3) into them; every face keeps its
+        corner positions exactly.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    tri = vertices[faces]
+    weighted = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length = 2 x area
+    unit = weighted / np.maximum(np.linalg.norm(weighted, axis=1), 1e-300)[:, None]
+    corner_vertex = faces.ravel()
+    corner_face = np.repeat(np.arange(len(faces)), 3)
+    # All pairs of corners that share a vertex, from the corners sorted by vertex.
+    order = np.argsort(corner_vertex, kind="stable")
+    sorted_vertex = corner_vertex[order]
+    starts = np.flatnonzero(np.r_[True, sorted_vertex[1:] != sorted_vertex[:-1]])
+    sizes = np.diff(np.r_[starts, len(order)])
+    group = np.repeat(np.arange(len(starts)), sizes)
+    valence = sizes[group]
+    first = np.repeat(np.arange(len(order)), valence)
+    second = np.repeat(starts[group], valence) + np.arange(len(first)) - np.repeat(np.cumsum(valence) - valence, valence)
+    face_a, face_b = corner_face[order[first]], corner_face[order[second]]
+    keep = np.einsum("ij,ij->i", unit[face_a], unit[face_b]) > np.cos(np.radians(crease_deg))
+    sums = np.stack([np.bincount(first[keep], weights=weighted[face_b[keep], c], minlength=len(order))
+                     for c in range(3)], axis=1)
+    normals = np.empty_like(sums)
+    normals[order] = sums / np.maximum(np.linalg.norm(sums, axis=1), 1e-300)[:, None]
+    # Merge the corners of a vertex whose normals agree (to 1e-5).
+    quantised = np.round(normals * 1e5).astype(np.int64)
+    merged = np.lexsort((quantised[:, 2], quantised[:, 1], quantised[:, 0], corner_vertex))
+    new = np.r_[True, (corner_vertex[merged][1:] != corner_vertex[merged][:-1])
+                | np.any(quantised[merged][1:] != quantised[merged][:-1], axis=1)]
+    index = np.empty(len(merged), dtype=np.int64)
+    index[merged] = np.cumsum(new) - 1
+    kept = merged[new]
+    return vertices[corner_vertex[kept]], normals[kept], index.reshape(-1, 3)
+
+
+def _mesh_buffers(model_mesh) -> _MeshBuffers:
+    positions, normals, faces = crease_normals(model_mesh.vertices, model_mesh.faces)
+    positions, normals, faces = positions.astype(np.float32), normals.astype(np.float32), faces.astype(np.uint32)
     if not model_mesh.is_volume:
         # Open or inconsistently wound meshes are seen from both sides. pyrender always culls
         # back faces in its label pass, so both sides are drawn as explicit triangles with their
@@ -140,8 +213,11 @@ def _mesh_buffers(model_mesh, crease_aware: bool = True) -> _MeshBuffers:
     return _MeshBuffers(positions, normals, faces)
 
 
-def _pyrender_material(material: SurfaceMaterial) -> pyrender.MetallicRoughnessMaterial:
+def _pyrender_material(material: SurfaceMaterial, texture_scale: float = 1.0) -> pyrender.MetallicRoughnessMaterial:
+    """pyrender's material for a surface; ``texture_scale`` multiplies the texture frequency
+    (the table's grid is a unit square scaled by its node)."""
     texture = None
+    transform = [0.0, 0.0, 0.0]
     if material.texture is not None:
         texture = pyrender.Texture(
             source=np.ascontiguousarray(material.texture),
@@ -155,19 +231,24 @@ def _pyrender_material(material: SurfaceMaterial) -> pyrender.MetallicRoughnessM
                 wrapT=GLTF.REPEAT,
             ),
         )
+        frequency = material.texture_scale * texture_scale
+        transform = [frequency * np.cos(material.texture_angle), frequency * np.sin(material.texture_angle), 0.0]
     return pyrender.MetallicRoughnessMaterial(
         baseColorFactor=[*map(float, material.base_color), 1.0],
         metallicFactor=float(material.metallic),
         roughnessFactor=float(material.roughness),
+        # posenet's shaders emit no light: this vec3 uniform carries the texture's rotation and
+        # frequency to mesh.vert instead (pyrender binds no other free per-material value).
+        emissiveFactor=transform,
         baseColorTexture=texture,
         doubleSided=False,
     )
 
 
-def _texcoords(positions: np.ndarray, material: SurfaceMaterial) -> np.ndarray | None:
-    if material.texture is None:
-        return None
-    return (positions.astype(np.float64) @ np.asarray(material.texture_axes).T).astype(np.float32)
+def _mesh(buffers: _MeshBuffers, texcoords: np.ndarray, material: pyrender.Material) -> pyrender.Mesh:
+    primitive = pyrender.Primitive(positions=buffers.positions, normals=buffers.normals, texcoord_0=texcoords,
+                                   indices=buffers.faces, material=material, mode=GLTF.TRIANGLES)
+    return pyrender.Mesh([primitive])
 
 
 def _light_pose(position: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -182,22 +263,32 @@ def _light_pose(position: np.ndarray, direction: np.ndarray) -> np.ndarray:
     return pose
 
 
-def _projected_box(obj: PlacedObject, K: np.ndarray, size: tuple[int, int]) -> tuple[tuple[int, int, int, int] | None, float]:
-    """Pixel range (x0, y0, x1, y1), inclusive, of the pixel centres the object can cover (None
-    when it projects outside the image), and the largest depth of its vertices."""
+def _silhouette_bound(obj: PlacedObject, K: np.ndarray, size: tuple[int, int]):
+    """Where the object can cover pixel centres, and how far it reaches.
+
+    Returns:
+        None when it projects outside the image, else the inclusive pixel box (x0, y0, x1, y1),
+        the convex hull of its projected vertices as a mask over that box (a superset of its
+        silhouette), and the largest depth of its vertices.
+    """
     H, W = size
     points = np.asarray(obj.model.mesh.vertices, dtype=np.float64) @ obj.R.T + obj.t
     z = points[:, 2]
     if np.any(z <= 1e-6):
-        return (0, 0, W - 1, H - 1), float(z.max())
+        return (0, 0, W - 1, H - 1), np.ones((H, W), dtype=bool), float(z.max())
     uv = (points[:, :2] / z[:, None]) @ K[:2, :2].T + K[:2, 2]
     lo = np.floor(uv.min(axis=0)).astype(int)
     hi = np.ceil(uv.max(axis=0)).astype(int)
     x0, y0 = max(lo[0], 0), max(lo[1], 0)
     x1, y1 = min(hi[0], W - 1), min(hi[1], H - 1)
     if x0 > x1 or y0 > y1:
-        return None, float(z.max())
-    return (x0, y0, x1, y1), float(z.max())
+        return None
+    hull = cv2.convexHull((uv - [x0, y0]).astype(np.float32))
+    region = np.zeros((y1 - y0 + 1, x1 - x0 + 1), dtype=np.uint8)
+    # A one-pixel outline on top of the filled hull keeps the superset at rounding edges.
+    cv2.fillConvexPoly(region, np.round(hull).astype(np.int32), 1)
+    cv2.polylines(region, [np.round(hull).astype(np.int32)], True, 1, thickness=3)
+    return (x0, y0, x1, y1), region.astype(bool), float(z.max())
 
 
 class SceneRenderer:
@@ -205,8 +296,10 @@ class SceneRenderer:
 
     The pyrender OffscreenRenderer is created on first use in the calling process (so a renderer
     built before a fork or a spawn is harmless) and resized as images of other sizes come in.
-    Mesh buffers are cached per object model. A scene description is treated as immutable once
-    drawn: its passes reuse the uploaded pyrender scene.
+    One pyrender scene lives as long as the renderer: each labelled model's mesh is uploaded
+    once, then shown, posed and given the image's material whenever a scene uses it, and hidden
+    otherwise (uploading meshes every image cost about a tenth of the frame time). Distractors
+    and lights are added per image. A scene description is treated as immutable once drawn.
 
     Args:
         znear: near clipping distance, metres. The depth buffer's resolution at distance ``z``
@@ -220,8 +313,16 @@ class SceneRenderer:
         self.znear = float(znear)
         self.zfar = float(zfar)
         self._offscreen: pyrender.OffscreenRenderer | None = None
-        self._buffers: dict[int, tuple[object, _MeshBuffers]] = {}
-        # The pyrender scene of the last description drawn, so that its passes share the upload.
+        self._reset_scene()
+
+    def _reset_scene(self) -> None:
+        self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0))
+        self._camera = pyrender.IntrinsicsCamera(fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=self.znear, zfar=self.zfar)
+        self._scene.add(self._camera, pose=_OPENGL_FROM_OPENCV)
+        # (id(model), occurrence in the image) -> (model, node); least recently used first.
+        self._cached: OrderedDict[tuple[int, int], tuple[object, pyrender.Node]] = OrderedDict()
+        self._transient: list[pyrender.Node] = []
+        self._table: pyrender.Node | None = None
         self._built_for: SceneDescription | None = None
         self._built: _BuiltScene | None = None
 
@@ -239,39 +340,62 @@ class SceneRenderer:
             self._offscreen.viewport_height = height
         return self._offscreen
 
-    def _mesh_buffers(self, obj: PlacedObject) -> _MeshBuffers:
-        if obj.instance_id == 0:
-            # Distractors are new primitives in every scene: not cached, and shaded with plain
-            # vertex normals (their boxes are built with unshared corners, so they stay sharp).
-            return _mesh_buffers(obj.model.mesh, crease_aware=False)
-        key = id(obj.model)
-        entry = self._buffers.get(key)
+    def _model_node(self, obj: PlacedObject, occurrence: int) -> pyrender.Node:
+        key = (id(obj.model), occurrence)
+        entry = self._cached.get(key)
         if entry is None or entry[0] is not obj.model:
-            if len(self._buffers) >= _MESH_CACHE_SIZE:
-                self._buffers.pop(next(iter(self._buffers)))
-            entry = (obj.model, _mesh_buffers(obj.model.mesh))
-            self._buffers[key] = entry
+            buffers = _mesh_buffers(obj.model.mesh)
+            texcoords = (buffers.positions @ _TEXTURE_PLANE.T).astype(np.float32)
+            node = self._scene.add(_mesh(buffers, texcoords, _HIDDEN_MATERIAL))
+            if entry is not None:
+                self._scene.remove_node(entry[1])
+            entry = (obj.model, node)
+            self._cached[key] = entry
+        self._cached.move_to_end(key)
         return entry[1]
 
     def _build(self, scene: SceneDescription) -> _BuiltScene:
         if self._built_for is scene:
             return self._built
-        pr_scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0), ambient_light=np.asarray(scene.ambient, float))
-        nodes = []
+        pr_scene = self._scene
+        for node in self._transient:
+            pr_scene.remove_node(node)
+        self._transient = []
+        for _, node in self._cached.values():
+            node.mesh.is_visible = False
+            # A hidden mesh keeps no texture alive in the GL context.
+            node.mesh.primitives[0].material = _HIDDEN_MATERIAL
+        labelled, distractors, occurrences = {}, [], Counter()
         for obj in scene.objects:
-            buffers = self._mesh_buffers(obj)
-            primitive = pyrender.Primitive(
-                positions=buffers.positions,
-                normals=buffers.normals,
-                texcoord_0=_texcoords(buffers.positions, obj.material),
-                indices=buffers.faces,
-                material=_pyrender_material(obj.material),
-                mode=GLTF.TRIANGLES,
-            )
-            nodes.append(pr_scene.add(pyrender.Mesh([primitive]), pose=obj.pose))
-        table_node = None
+            material = _pyrender_material(obj.material)
+            if obj.instance_id > 0:
+                node = self._model_node(obj, occurrences[id(obj.model)])
+                occurrences[id(obj.model)] += 1
+                node.mesh.primitives[0].material = material
+                node.mesh.is_visible = True
+                pr_scene.set_pose(node, obj.pose)
+                labelled[obj.instance_id] = node
+            else:
+                buffers = _mesh_buffers(obj.model.mesh)
+                texcoords = (buffers.positions @ _TEXTURE_PLANE.T).astype(np.float32)
+                node = pr_scene.add(_mesh(buffers, texcoords, material), pose=obj.pose)
+                self._transient.append(node)
+                distractors.append(node)
+        while len(self._cached) > _MESH_CACHE_SIZE:
+            _, (_, node) = self._cached.popitem(last=False)
+            pr_scene.remove_node(node)
+        table = []
         if scene.table is not None:
-            table_node = pr_scene.add(self._table_mesh(scene.table), pose=scene.table.pose)
+            if self._table is None:
+                self._table = pr_scene.add(self._table_mesh())
+            half = scene.table.half_size
+            self._table.mesh.primitives[0].material = _pyrender_material(scene.table.material, texture_scale=half)
+            self._table.mesh.is_visible = True
+            pr_scene.set_pose(self._table, scene.table.pose @ np.diag([half, 1.0, half, 1.0]))
+            table.append(self._table)
+        elif self._table is not None:
+            self._table.mesh.is_visible = False
+            self._table.mesh.primitives[0].material = _HIDDEN_MATERIAL
         for light in scene.lights:
             if light.kind == "directional":
                 pr_light = pyrender.DirectionalLight(color=light.color, intensity=light.intensity)
@@ -284,28 +408,23 @@ class SceneRenderer:
                     innerConeAngle=light.inner_cone,
                     outerConeAngle=light.outer_cone,
                 )
-            pr_scene.add(pr_light, pose=_light_pose(light.position, light.direction))
+            self._transient.append(pr_scene.add(pr_light, pose=_light_pose(light.position, light.direction)))
+        pr_scene.ambient_light = np.asarray(scene.ambient, dtype=float)
+        if self._offscreen is not None:
+            self._offscreen._renderer.scene_changed = True
         K = scene.K
-        camera = pyrender.IntrinsicsCamera(
-            fx=K[0, 0], fy=K[1, 1], cx=K[0, 2] + 0.5, cy=K[1, 2] + 0.5, znear=self.znear, zfar=self.zfar
-        )
-        pr_scene.add(camera, pose=_OPENGL_FROM_OPENCV)
+        self._camera.fx, self._camera.fy = K[0, 0], K[1, 1]
         self._built_for = scene
-        self._built = _BuiltScene(
-            scene=pr_scene,
-            labelled={o.instance_id: n for n, o in zip(nodes, scene.objects) if o.instance_id > 0},
-            distractors=[n for n, o in zip(nodes, scene.objects) if o.instance_id == 0],
-            table=[] if table_node is None else [table_node],
-            camera=camera,
-        )
+        self._built = _BuiltScene(scene=pr_scene, labelled=labelled, distractors=distractors, table=table,
+                                  camera=self._camera)
         return self._built
 
     @staticmethod
-    def _table_mesh(table: TablePlane) -> pyrender.Mesh:
-        # A grid rather than one quad: lighting is evaluated per vertex, and the fall-off of point
-        # and spot lights across the table needs vertices to show.
-        h, n = table.half_size, _TABLE_GRID
-        ticks = np.linspace(-h, h, n + 1)
+    def _table_mesh() -> pyrender.Mesh:
+        # A unit grid (scaled by the node to the table's size) rather than one quad: lighting is
+        # evaluated per vertex, and the fall-off of point and spot lights needs vertices to show.
+        n = _TABLE_GRID
+        ticks = np.linspace(-1.0, 1.0, n + 1)
         gx, gz = np.meshgrid(ticks, ticks)
         positions = np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], axis=1).astype(np.float32)
         normals = np.tile(np.array([0.0, 1.0, 0.0], dtype=np.float32), (len(positions), 1))
@@ -314,25 +433,18 @@ class SceneRenderer:
         v01, v10, v11 = v00 + 1, v00 + n + 1, v00 + n + 2
         # Counter-clockwise seen from +y, so the top is the front face.
         faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)]).astype(np.uint32)
-        primitive = pyrender.Primitive(
-            positions=positions,
-            normals=normals,
-            texcoord_0=_texcoords(positions, table.material),
-            indices=faces,
-            material=_pyrender_material(table.material),
-            mode=GLTF.TRIANGLES,
-        )
-        return pyrender.Mesh([primitive])
+        # The table's texture lies in its x-z plane.
+        return _mesh(_MeshBuffers(positions, normals, faces), positions[:, [0, 2]].copy(), _HIDDEN_MATERIAL)
 
     # ------------------------------------------------------------------ passes
     def render_labels(self, scene: SceneDescription) -> LabelRender:
         """Label pass, plus a cropped label pass for the amodal mask of each labelled object that
         something may hide.
 
-        An object is possibly occluded when, inside its projected bounding box, another labelled
-        object or a distractor shows at a depth smaller than the object's farthest vertex. When
-        none does, its amodal mask equals its visible mask and no extra pass is drawn. The table
-        never counts: objects stand on it.
+        An object is possibly occluded when, inside the convex hull of its projected vertices,
+        another labelled object or a distractor shows at a depth smaller than the object's
+        farthest vertex. When none does, its amodal mask equals its visible mask and no extra
+        pass is drawn. The table never counts: objects stand on it.
 
         Args:
             scene: the scene.
@@ -356,14 +468,14 @@ class SceneRenderer:
         objects = scene.labelled
         amodal = np.zeros((len(objects), H, W), dtype=bool)
         for k, obj in enumerate(objects):
-            box, z_far = _projected_box(obj, scene.K, (H, W))
-            if box is None:
+            bound = _silhouette_bound(obj, scene.K, (H, W))
+            if bound is None:
                 continue
-            x0, y0, x1, y1 = box
+            (x0, y0, x1, y1), region, z_far = bound
             crop = (slice(y0, y1 + 1), slice(x0, x1 + 1))
             ids = instance_map[crop]
             hides = ((ids > 0) & (ids != obj.instance_id)) | distractor[crop]
-            if not np.any(hides & (depth[crop] < z_far)):
+            if not np.any(hides & region & (depth[crop] < z_far)):
                 amodal[k] = instance_map == obj.instance_id
                 continue
             offscreen = self._viewport(x1 - x0 + 1, y1 - y0 + 1)
@@ -402,8 +514,7 @@ class SceneRenderer:
         if self._offscreen is not None:
             self._offscreen.delete()
             self._offscreen = None
-        self._built_for = None
-        self._built = None
+        self._reset_scene()
 
 
 _SHARED: SceneRenderer | None = None

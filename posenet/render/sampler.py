@@ -12,8 +12,9 @@ Two layouts:
   pixel (inside the image margin) at a random depth; rotations are uniform on SO(3); bounding
   spheres do not intersect, projections may overlap.
 
-Visibility (the minimum visible fraction) needs a label render and is enforced by the caller:
-see ``posenet.data.synthesis``.
+Placement keeps every labelled object visible enough by an estimate (projected convex hulls
+painted far to near at low resolution), so that the exact rule, which needs a label render and
+is enforced by ``posenet.data.synthesis``, rarely rejects a scene.
 
 Convention:
     The returned poses are in the OpenCV camera frame, ``x = R p + t`` with ``p`` in the CAD
@@ -27,6 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 
+import cv2
 import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
@@ -44,6 +46,7 @@ from posenet.render.scene import PlacedObject, SceneDescription, TablePlane
 __all__ = ["LAYOUTS", "SceneSamplerConfig", "distractor_model", "sample_scene"]
 
 LAYOUTS = ("tabletop", "random")
+_PLACEMENT_TRIES = 50
 _DISTRACTOR_SHAPES = ("box", "cylinder", "sphere", "capsule", "cone")
 
 
@@ -77,9 +80,11 @@ class SceneSamplerConfig:
         object_depth: random layout: depth of the objects' bounding-box centres, metres.
         image_margin: fraction of the width/height kept clear of projected object centres.
         object_gap: smallest clearance between footprints or bounding spheres, metres.
-        min_visible_fraction: labelled objects less visible than this are re-sampled.
+        min_visible_fraction: labelled objects less visible than this are placed again
+            (estimated while placing, enforced after rendering by posenet.data.synthesis).
         min_visible_pixels: ... as are objects with fewer visible pixels.
-        max_attempts: scene re-samplings before giving up on reaching ``num_objects[0]``.
+        max_attempts: layout (and render) re-samplings before giving up on reaching
+            ``num_objects[0]``.
         distractor_size: largest dimension of distractor primitives, metres.
     """
 
@@ -134,8 +139,6 @@ def distractor_model(rng: np.random.Generator, size: tuple[float, float]) -> Obj
     dims[int(rng.integers(3))] = largest
     if shape == "box":
         mesh = trimesh.creation.box(extents=dims)
-        # One vertex per face corner, so vertex normals are face normals and the edges stay sharp.
-        mesh.unmerge_vertices()
     elif shape == "cylinder":
         mesh = trimesh.creation.cylinder(radius=dims[0] / 2, height=dims[1], sections=24)
     elif shape == "sphere":
@@ -201,6 +204,49 @@ def _look_at(camera: np.ndarray, target: np.ndarray, roll: float) -> tuple[np.nd
     return R_wc, -R_wc @ camera
 
 
+class _VisibilityEstimate:
+    """Visible fractions of the objects placed so far, estimated without rendering: the convex
+    hulls of their projected vertices painted far to near (by bounding-box centre depth) into a
+    canvas about 160 pixels wide. Hulls cover at least the silhouettes, so the estimate errs on
+    the side of occlusion; the exact rule is applied after the label render."""
+
+    def __init__(self, K: np.ndarray, image_size: tuple[int, int], config: SceneSamplerConfig) -> None:
+        H, W = image_size
+        self.scale = min(1.0, 160.0 / max(H, W))
+        self.shape = (max(1, math.ceil(H * self.scale)), max(1, math.ceil(W * self.scale)))
+        self.K = K
+        self.min_fraction = config.min_visible_fraction
+        self.min_pixels = config.min_visible_pixels * self.scale**2
+        self.entries: list[tuple[np.ndarray, float, bool, int]] = []
+
+    def _entry(self, model: ObjectModel, R: np.ndarray, t: np.ndarray, labelled: bool):
+        camera = np.asarray(model.mesh.vertices) @ R.T + t
+        if np.any(camera[:, 2] <= 0.01):
+            return None
+        uv = ((camera[:, :2] / camera[:, 2:]) @ self.K[:2, :2].T + self.K[:2, 2]) * self.scale
+        hull = np.round(cv2.convexHull(uv.astype(np.float32))).astype(np.int32)
+        alone = np.zeros(self.shape, np.uint8)
+        cv2.fillConvexPoly(alone, hull, 1)
+        depth = float((R @ model.center + t)[2])
+        return hull, depth, labelled, int(alone.sum())
+
+    def accepts(self, model: ObjectModel, R: np.ndarray, t: np.ndarray, labelled: bool) -> bool:
+        """Whether every labelled object stays visible enough with this one added; if so, add it."""
+        entry = self._entry(model, R, t, labelled)
+        if entry is None or (labelled and entry[3] == 0):
+            return False
+        entries = self.entries + [entry]
+        canvas = np.zeros(self.shape, np.int32)
+        for index in sorted(range(len(entries)), key=lambda k: -entries[k][1]):
+            cv2.fillConvexPoly(canvas, entries[index][0], index + 1)
+        visible = np.bincount(canvas.ravel(), minlength=len(entries) + 1)[1:]
+        for (_, _, is_labelled, alone), shown in zip(entries, visible):
+            if is_labelled and (shown < self.min_fraction * alone or shown < self.min_pixels):
+                return False
+        self.entries.append(entry)
+        return True
+
+
 def _tabletop(models, config, K, image_size, rng):
     azimuth = rng.uniform(0, 2 * np.pi)
     elevation = np.deg2rad(rng.uniform(*config.camera_elevation_deg))
@@ -210,9 +256,10 @@ def _tabletop(models, config, K, image_size, rng):
         [np.cos(elevation) * np.sin(azimuth), np.sin(elevation), np.cos(elevation) * np.cos(azimuth)]
     )
     R_wc, t_wc = _look_at(camera, target, np.deg2rad(rng.uniform(-1, 1) * config.camera_roll_deg))
+    visibility = _VisibilityEstimate(K, image_size, config)
     placed, footprints = [], []
     for model, labelled in models:
-        for _ in range(50):
+        for _ in range(_PLACEMENT_TRIES):
             yaw = rng.uniform(0, 2 * np.pi)
             radius = config.placement_radius * np.sqrt(rng.uniform())
             angle = rng.uniform(0, 2 * np.pi)
@@ -228,6 +275,8 @@ def _tabletop(models, config, K, image_size, rng):
             t = R_wc @ t_ow + t_wc
             if labelled and not _inside_image(R @ model.center + t, K, image_size, config.image_margin):
                 continue
+            if not visibility.accepts(model, R, t, labelled):
+                continue
             footprints.append(footprint)
             placed.append((model, labelled, R, t))
             break
@@ -242,18 +291,22 @@ def _sphere_radius(model: ObjectModel) -> float:
 def _random(models, config, K, image_size, rng):
     H, W = image_size
     K_inv = np.linalg.inv(K)
+    visibility = _VisibilityEstimate(K, image_size, config)
     placed, spheres = [], []
     for model, labelled in models:
         radius = _sphere_radius(model)
-        for _ in range(50):
+        for _ in range(_PLACEMENT_TRIES):
             u = rng.uniform(config.image_margin * W, (1 - config.image_margin) * W - 1)
             v = rng.uniform(config.image_margin * H, (1 - config.image_margin) * H - 1)
             centre = rng.uniform(*config.object_depth) * (K_inv @ np.array([u, v, 1.0]))
             if any(np.linalg.norm(centre - c) < radius + r + config.object_gap for c, r in spheres):
                 continue
             R = Rotation.from_quat(rng.normal(size=4)).as_matrix()
+            t = centre - R @ model.center
+            if not visibility.accepts(model, R, t, labelled):
+                continue
             spheres.append((centre, radius))
-            placed.append((model, labelled, R, centre - R @ model.center))
+            placed.append((model, labelled, R, t))
             break
     target = np.mean([c for c, _ in spheres], axis=0) if spheres else np.array([0.0, 0.0, 1.0])
     return placed, None, target, np.array([0.0, -1.0, 0.0])
@@ -281,21 +334,29 @@ def sample_scene(
         backgrounds: user images for the background; procedural backgrounds when None.
 
     Returns:
-        the scene; objects that found no free, visible place in 50 tries are left out, so a
-        scene may hold fewer than ``config.num_objects[0]`` objects.
+        the scene. An object that finds no free place in ``_PLACEMENT_TRIES`` tries, or whose
+        every place would hide a labelled object below the visible fraction (estimated), is left
+        out; a layout with fewer than ``config.num_objects[0]`` objects is drawn again, up to
+        ``config.max_attempts`` times, keeping the fullest one.
     """
     if len(models) == 0:
         raise ValueError("models: expected at least one object model, got none")
     K = np.asarray(K, dtype=np.float64)
-    count = int(rng.integers(config.num_objects[0], config.num_objects[1] + 1))
-    chosen = rng.choice(len(models), size=count, replace=len(models) < count)
-    candidates = [(models[int(i)], True) for i in chosen]
-    n_distractors = int(rng.integers(config.num_distractors[0], config.num_distractors[1] + 1))
-    candidates += [(distractor_model(rng, config.distractor_size), False) for _ in range(n_distractors)]
-    if config.layout == "tabletop":
-        placed, table_frame, target, up = _tabletop(candidates, config, K, image_size, rng)
-    else:
-        placed, table_frame, target, up = _random(candidates, config, K, image_size, rng)
+    layout = _tabletop if config.layout == "tabletop" else _random
+    best = None
+    for _ in range(config.max_attempts):
+        count = int(rng.integers(config.num_objects[0], config.num_objects[1] + 1))
+        chosen = rng.choice(len(models), size=count, replace=len(models) < count)
+        candidates = [(models[int(i)], True) for i in chosen]
+        n_distractors = int(rng.integers(config.num_distractors[0], config.num_distractors[1] + 1))
+        candidates += [(distractor_model(rng, config.distractor_size), False) for _ in range(n_distractors)]
+        attempt = layout(candidates, config, K, image_size, rng)
+        placed_labelled = sum(labelled for _, labelled, _, _ in attempt[0])
+        if best is None or placed_labelled > best[0]:
+            best = (placed_labelled, attempt)
+        if placed_labelled >= config.num_objects[0]:
+            break
+    placed, table_frame, target, up = best[1]
     objects, next_id = [], 1
     for model, labelled, R, t in placed:
         objects.append(PlacedObject(model, R, t, next_id if labelled else 0, sample_material(randomization, rng)))

@@ -54,16 +54,21 @@ class SurfaceMaterial:
         metallic: in [0, 1]; metals tint their highlights with the base colour.
         roughness: in [0, 1]; small values give small, sharp highlights.
         texture: optional tiled colour image (h, w, 3) uint8, multiplied with ``base_color``.
-        texture_axes: (2, 3) directions in the surface's own frame, in cycles per metre: texture
-            coordinates are ``uv = texture_axes @ p`` (a planar projection). Required with a
-            texture.
+        texture_scale: texture tiles per metre on the surface.
+        texture_angle: rotation of the pattern in its projection plane, radians.
+
+    Convention:
+        Texture coordinates are a planar projection of the surface's own frame (the object
+        frame; the table's x-z plane), rotated by ``texture_angle`` and scaled by
+        ``texture_scale``; posenet.render.renderer fixes the objects' projection plane.
     """
 
     base_color: tuple[float, float, float] = (0.7, 0.7, 0.7)
     metallic: float = 0.0
     roughness: float = 0.6
     texture: np.ndarray | None = None
-    texture_axes: np.ndarray | None = None
+    texture_scale: float = 10.0
+    texture_angle: float = 0.0
 
     def __post_init__(self) -> None:
         color = np.asarray(self.base_color, dtype=np.float64)
@@ -77,9 +82,10 @@ class SurfaceMaterial:
             tex = np.asarray(self.texture)
             if tex.dtype != np.uint8 or tex.ndim != 3 or tex.shape[2] != 3:
                 raise ValueError(f"texture: expected an (h, w, 3) uint8 image, got {tex.dtype} {tex.shape}")
-            axes = None if self.texture_axes is None else np.asarray(self.texture_axes, np.float64)
-            if axes is None or axes.shape != (2, 3) or not np.all(np.isfinite(axes)):
-                raise ValueError("texture_axes: expected finite (2, 3) projection axes with a texture")
+        if not (np.isfinite(self.texture_scale) and self.texture_scale > 0):
+            raise ValueError(f"texture_scale: expected a finite value > 0 (tiles per metre), got {self.texture_scale}")
+        if not np.isfinite(self.texture_angle):
+            raise ValueError(f"texture_angle: expected a finite angle, got {self.texture_angle}")
 
 
 @dataclass

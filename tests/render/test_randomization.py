@@ -88,7 +88,7 @@ def test_lights_come_from_above_and_share_the_illuminance():
                 assert light.intensity / distance**2 == pytest.approx(2.0 / len(lights))
 
 
-def test_materials_respect_ranges_and_tables_are_textured_in_their_plane():
+def test_materials_respect_ranges_and_tables_are_always_textured():
     config = RandomizationConfig(metallic=(0.2, 0.3), roughness=(0.5, 0.6), texture_probability=0.0)
     for seed in range(10):
         material = sample_material(config, np.random.default_rng(seed))
@@ -96,4 +96,4 @@ def test_materials_respect_ranges_and_tables_are_textured_in_their_plane():
         assert material.texture is None
         table = sample_material(config, np.random.default_rng(seed), table=True)
         assert table.texture is not None
-        np.testing.assert_allclose(table.texture_axes[:, 1], 0.0)  # no dependence on the normal
+        assert 1 / 0.8 <= table.texture_scale <= 1 / 0.15

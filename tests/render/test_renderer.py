@@ -8,7 +8,7 @@ import pytest
 import trimesh
 
 from posenet.assets.model import ObjectModel
-from posenet.render.renderer import shared_renderer
+from posenet.render.renderer import crease_normals, shared_renderer
 from posenet.render.scene import Light, PlacedObject, SceneDescription, SurfaceMaterial, TablePlane
 
 K = np.array([[150.0, 0.0, 63.5], [0.0, 150.0, 47.5], [0.0, 0.0, 1.0]])
@@ -119,7 +119,7 @@ def test_textured_material_renders_and_labels_do_not_depend_on_appearance():
     texture[:8] = 255  # one black and one white band per tile
     # Tiles of 10 cm: 15 pixels per band on the box's front face at 1 m.
     textured = PlacedObject(back.model, back.R, back.t, 2,
-                            SurfaceMaterial(texture=texture, texture_axes=np.eye(3)[:2] * 10, roughness=1.0))
+                            SurfaceMaterial(texture=texture, texture_scale=10.0, roughness=1.0))
     renderer = shared_renderer()
     plain = renderer.render_labels(_scene([front, back]))
     fancy_scene = _scene([front, textured])
@@ -157,3 +157,40 @@ def test_scene_description_rejects_bad_input():
         Light("laser")
     with pytest.raises(ValueError, match="background"):
         SceneDescription(K=K, image_size=SIZE, objects=[], background=np.zeros((2, 2, 3), np.uint8))
+
+
+def test_crease_normals_are_sharp_on_boxes_and_smooth_on_spheres():
+    box = trimesh.creation.box((0.1, 0.2, 0.3))
+    positions, normals, faces = crease_normals(box.vertices, box.faces)
+    assert len(positions) == 24  # 8 corners x 3 faces
+    np.testing.assert_allclose(positions[faces], box.vertices[box.faces])
+    np.testing.assert_allclose(normals[faces], np.repeat(box.face_normals[:, None], 3, axis=1), atol=1e-12)
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    positions, normals, faces = crease_normals(sphere.vertices, sphere.faces)
+    assert len(positions) == len(sphere.vertices)  # no crease: nothing split
+    radial = positions / np.linalg.norm(positions, axis=1, keepdims=True)
+    assert np.degrees(np.arccos(np.clip((normals * radial).sum(1), -1, 1))).max() < 1.0
+    cylinder = trimesh.creation.cylinder(radius=0.05, height=0.1, sections=32)
+    positions, normals, faces = crease_normals(cylinder.vertices, cylinder.faces)
+    cap = np.abs(cylinder.face_normals[:, 2]) > 0.99
+    np.testing.assert_allclose(np.abs(normals[faces[cap]][..., 2]), 1.0, atol=1e-9)  # caps flat
+    side = normals[faces[~cap]]
+    np.testing.assert_allclose(side[..., 2], 0.0, atol=1e-9)  # sides radial, rims not rounded
+
+
+def test_results_do_not_depend_on_what_was_drawn_before():
+    # The renderer keeps meshes uploaded between images: hidden ones must not show, and a
+    # scene must render the same whatever came before it.
+    front, back = _two_boxes()
+    sphere = PlacedObject(_model(trimesh.creation.icosphere(radius=0.05), "sphere", 3), np.eye(3), [0.0, 0.0, 0.6], 1)
+    renderer = shared_renderer()
+    first_labels = renderer.render_labels(_scene([front, back]))
+    first_rgb = renderer.render_rgb(_scene([front, back]))
+    other = _scene([sphere])
+    other_labels = renderer.render_labels(other)
+    assert set(np.unique(other_labels.instance_map)) == {0, 1}
+    assert np.array_equal(other_labels.instance_map == 1, other_labels.amodal[0])
+    again_labels = renderer.render_labels(_scene([front, back]))
+    assert np.array_equal(again_labels.instance_map, first_labels.instance_map)
+    assert np.array_equal(again_labels.depth, first_labels.depth)
+    assert np.array_equal(renderer.render_rgb(_scene([front, back])), first_rgb)

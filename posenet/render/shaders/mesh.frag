@@ -13,7 +13,7 @@ struct Material {
 
 uniform Material material;
 
-#ifdef TEXCOORD_0_LOC
+#ifdef HAS_BASE_COLOR_TEX
 in vec4 diffuse_u;
 in vec4 specular_v;
 #else
@@ -24,15 +24,11 @@ out vec4 frag_color;
 
 void main()
 {
-#ifdef TEXCOORD_0_LOC
 #ifdef HAS_BASE_COLOR_TEX
     vec3 tex = texture(material.base_color_texture, vec2(diffuse_u.w, specular_v.w)).rgb;
     // Squaring approximates the sRGB decoding, the square root the encoding, at a fraction
     // of the cost of pow.
     vec3 color = tex * tex * diffuse_u.rgb + specular_v.rgb;
-#else
-    vec3 color = diffuse_u.rgb + specular_v.rgb;
-#endif
 #else
     vec3 color = linear_color;
 #endif

@@ -4,9 +4,8 @@
 // the cost of the lit pass, which would cost the generator its throughput target; surfaces that
 // must show light fall-off (the table) are tessellated instead. Each interpolated output adds
 // to llvmpipe's per-triangle set-up, so untextured surfaces pass one colour and textured ones
-// two vec4s. posenet uploads texture coordinates exactly for textured materials, so
-// TEXCOORD_0_LOC marks a texture (pyrender rewrites "#ifdef NAME" into "#if 1", which rules out
-// "defined(A) && defined(B)"). pyrender assigns the attribute locations through the *_LOC defines; posenet
+// two vec4s. Every posenet mesh carries texture coordinates, so HAS_BASE_COLOR_TEX alone marks
+// a textured surface. pyrender assigns the attribute locations through the *_LOC defines; posenet
 // uploads position, normal and texcoord_0 only.
 struct DirectionalLight {
     vec3 color;
@@ -59,7 +58,7 @@ uniform int n_spot_lights;
 uniform vec3 cam_pos;
 uniform vec3 ambient_light;
 
-#ifdef TEXCOORD_0_LOC
+#ifdef HAS_BASE_COLOR_TEX
 // Light reflected toward the camera, split so that the texture scales the diffuse part:
 // colour = texture * diffuse + specular (linear values), with the texture coordinates packed
 // into the fourth components.
@@ -132,9 +131,13 @@ void main()
     vec3 albedo = base * base;
     vec3 diffuse_light = (1.0 - metallic) * diffuse + ambient_light;
     vec3 specular_light = mix(vec3(0.04), albedo, metallic) * lobe;
-#ifdef TEXCOORD_0_LOC
-    diffuse_u = vec4(albedo * diffuse_light, texcoord_0.x);
-    specular_v = vec4(specular_light, texcoord_0.y);
+#ifdef HAS_BASE_COLOR_TEX
+    // posenet passes the pattern's rotation and frequency as (f cos a, f sin a) in the unused
+    // emissive factor; texcoord_0 is the planar projection of the surface's own frame.
+    vec2 t = texcoord_0;
+    vec3 r = material.emissive_factor;
+    diffuse_u = vec4(albedo * diffuse_light, r.x * t.x - r.y * t.y);
+    specular_v = vec4(specular_light, r.y * t.x + r.x * t.y);
 #else
     linear_color = albedo * diffuse_light + specular_light;
 #endif
