@@ -9,9 +9,10 @@ BCE and the coordinate loss on visible pixels, the minimum over the ground truth
 symmetry transform (:func:`posenet.models.losses.symmetric_coordinate_loss`).
 
 Validation and test fit a pose to the predicted correspondences with RANSAC-Umeyama
-(:func:`posenet.geometry.ransac.ransac_umeyama`) against the camera points of the crop's depth
-and log rotation and translation errors and 5deg5cm / 10deg10cm accuracies
-(:class:`posenet.metrics.pose_accuracy.PoseAccuracy`, which reduces across processes).
+(:func:`posenet.inference.dense_fitting.fit_nocs_similarity` and
+:func:`~posenet.inference.dense_fitting.fit_rigid`, the fits ``eval.py`` uses) against the camera
+points of the crop's depth and log rotation and translation errors and 5deg5cm / 10deg10cm
+accuracies (:class:`posenet.metrics.pose_accuracy.PoseAccuracy`, which reduces across processes).
 
 Batches (:class:`posenet.data.crop_dataset.ObjectCropDataset`) add to DirectPose's keys:
 ``mask`` (B, L, L) bool visible mask, ``coords`` (B, 3, L, L) object coordinates in metres,
@@ -30,7 +31,7 @@ import lightning.pytorch as pl
 import torch
 from torch import Tensor, nn
 
-from posenet.geometry.ransac import ransac_umeyama
+from posenet.inference.dense_fitting import fit_nocs_similarity, fit_rigid, flatten_crop_grid
 from posenet.metrics.pose import symmetric_rotation_error
 from posenet.metrics.pose_accuracy import PoseAccuracy
 from posenet.models.backbones import EncoderDecoder
@@ -209,22 +210,22 @@ class DenseCorrespondence(pl.LightningModule):
             points, too few inliers) have ``success`` False and are counted as misses.
         """
         mask_logits, prediction = self(batch["rgb"], batch["class_index"])
-        source = self.fit_source(self.decode_coordinates(prediction), batch)  # (B, 3, L, L)
+        normalized = self.decode_coordinates(prediction)  # (B, 3, L, L)
         points = batch["points"]
-        valid = (torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)
-        src = source.flatten(2).transpose(1, 2)
-        dst = points.flatten(2).transpose(1, 2)
-        result = ransac_umeyama(
-            src.double(),
-            dst.double(),
-            valid.flatten(1),
-            with_scale=self.frame == "nocs",
-            threshold=self.hparams.ransac_threshold,
-            max_iterations=self.hparams.ransac_iterations,
-            seed=seed,
-        )
+        valid = ((torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)).flatten(1)
+        dst = flatten_crop_grid(points)
+        options = {
+            "threshold": self.hparams.ransac_threshold,
+            "max_iterations": self.hparams.ransac_iterations,
+            "seed": seed,
+        }
+        if self.frame == "nocs":
+            fit = fit_nocs_similarity(flatten_crop_grid(normalized), dst, valid, **options)
+        else:
+            src = flatten_crop_grid(self.fit_source(normalized, batch))
+            fit = fit_rigid(src, dst, valid, extents=batch["extents"], **options)
         dtype = points.dtype
-        return result.scale.to(dtype), result.R.to(dtype), result.t.to(dtype), result.success
+        return fit.scale.to(dtype), fit.R.to(dtype), fit.t.to(dtype), fit.success
 
     def _evaluate(self, batch: dict[str, Tensor], batch_idx: int, metric: PoseAccuracy) -> None:
         _, R, t, success = self.fit_pose(batch, seed=batch_idx)
