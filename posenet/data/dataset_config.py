@@ -32,15 +32,13 @@ from typing import Any
 import numpy as np
 
 from posenet.data.model_sources import normalize_models_config
+from posenet.geometry.camera import DEFAULT_IMAGE_SIZE, DEFAULT_K
 from posenet.render.depth_sensor import DepthSensorModel
-from posenet.render.randomization import RandomizationConfig
+from posenet.render.randomization import BackgroundImages, RandomizationConfig
 from posenet.render.sampler import SceneSamplerConfig
 
-__all__ = ["DEFAULT_IMAGE_SIZE", "DEFAULT_K", "SPLIT_NAMES", "DatasetConfig", "scene_split", "to_plain"]
+__all__ = ["SPLIT_NAMES", "DatasetConfig", "scene_split", "to_plain"]
 
-# DESIGN.md's default camera (NOCS CAMERA): 640x480, fx = fy = 577.5, cx = 319.5, cy = 239.5.
-DEFAULT_K = np.array([[577.5, 0.0, 319.5], [0.0, 577.5, 239.5], [0.0, 0.0, 1.0]])
-DEFAULT_IMAGE_SIZE = (480, 640)
 SPLIT_NAMES = ("train", "val", "test")
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 _GROUPS = ("name", "image_size", "camera", "models", "scene", "randomization", "depth_sensor", "splits",
@@ -161,6 +159,14 @@ class DatasetConfig:
         models = normalize_models_config(_group(cfg, "models"))
         scene = _dataclass_from(SceneSamplerConfig, _group(cfg, "scene"), "scene")
         randomization = _dataclass_from(RandomizationConfig, _group(cfg, "randomization"), "randomization")
+        if randomization.background_dir:
+            # Checked here, in the calling process: a worker that fails to start would be
+            # restarted by the pool forever.
+            try:
+                folder = BackgroundImages(randomization.background_dir).folder
+            except ValueError as err:
+                raise ValueError(f"randomization.{err}") from None
+            randomization.background_dir = str(folder.resolve())
         sensor_cfg = _group(cfg, "depth_sensor")
         enabled = bool(sensor_cfg.get("enabled", False))
         sensor = _dataclass_from(DepthSensorModel, sensor_cfg, "depth_sensor", exclude=("enabled",))

@@ -50,6 +50,7 @@ from posenet.data.scene_format import (
     write_scene,
 )
 from posenet.data.synthesis import synthesize_sample
+from posenet.render.randomization import BackgroundImages
 
 __all__ = ["CONFIG_DIR", "generate_dataset", "load_dataset_config", "main"]
 
@@ -123,8 +124,6 @@ class _SceneJob:
             self.pools = {split: models for split in ("train", "val", "test")}
         self.backgrounds = None
         if self.config.randomization.background_dir:
-            from posenet.render.randomization import BackgroundImages
-
             self.backgrounds = BackgroundImages(self.config.randomization.background_dir)
 
     def __call__(self, index: int) -> int:
@@ -136,17 +135,24 @@ class _SceneJob:
         return index
 
 
-_JOB: _SceneJob | None = None
+_JOB: _SceneJob | Exception | None = None
 
 
 def _init_worker(root: str, rasteriser_threads: int) -> None:
     global _JOB
     # Read by Mesa when the worker's EGL context is created, on its first render.
     os.environ.setdefault("LP_NUM_THREADS", str(rasteriser_threads))
-    _JOB = _SceneJob(root)
+    try:
+        _JOB = _SceneJob(root)
+    except Exception as error:  # noqa: BLE001 - re-raised by the first task, see below
+        # A pool whose initializer raises restarts its workers forever; the first task raises
+        # the error instead, and the pool stops.
+        _JOB = error
 
 
 def _render_in_worker(index: int) -> int:
+    if isinstance(_JOB, Exception):
+        raise _JOB
     return _JOB(index)
 
 

@@ -2,16 +2,17 @@
 
 Two passes per image:
 
-- a **label pass** with ``RenderFlags.SEG``: multisampling is off, so each pixel holds exactly one
-  surface, sampled at the pixel centre. Its colours encode the instance ids and its depth is the
-  label depth from which object coordinates are computed;
+- a **label pass** with ``RenderFlags.SEG`` into a single-sample framebuffer: each pixel holds
+  exactly one surface, sampled at the pixel centre. Its colours encode the instance ids and its
+  depth is the label depth from which object coordinates are computed;
 - a **lit pass** (antialiased by pyrender's 4x multisampling) for the RGB image, composited over
   the background with the coverage alpha.
 
-Amodal masks (the full silhouette of each labelled object, as if it were alone) come from further
-label passes, one per object, drawn only into the object's projected bounding box: a viewport of
-that size keeps each pass to a few milliseconds, and the rasteriser is the one that drew the
-visible mask, so the visible mask is always a subset of the amodal mask.
+Amodal masks (the full silhouette of each labelled object, as if it were alone) come from the
+visible mask when nothing can hide the object, else from a further label pass of the object
+alone, drawn only into its projected bounding box: a viewport of that size keeps the pass to a
+few milliseconds, and the rasteriser is the one that drew the visible mask, so the visible mask
+is always a subset of the amodal mask.
 
 Convention:
     OpenCV camera at the boundary: ``K`` is OpenCV's, the centre of pixel column ``u`` is at
@@ -40,7 +41,7 @@ from pyrender.constants import GLTF, RenderFlags  # noqa: E402
 from pyrender.renderer import Renderer  # noqa: E402
 from pyrender.shader_program import ShaderProgramCache  # noqa: E402
 
-from posenet.render.scene import PlacedObject, SceneDescription, SurfaceMaterial, TablePlane  # noqa: E402
+from posenet.render.scene import PlacedObject, SceneDescription, SurfaceMaterial  # noqa: E402
 
 __all__ = ["LabelRender", "SceneRenderer", "crease_normals", "shared_renderer"]
 
@@ -81,14 +82,15 @@ class _Readback(Renderer):
       four samples per pixel.
     - pyrender always reads and linearises depth with boolean-index numpy passes; posenet's lit
       pass needs no depth, and its label passes convert depth in a few whole-array operations.
-
     - Hidden meshes (models the current image does not use) are skipped before the depth sort,
       which would otherwise pose every cached model in every pass.
     - The GL context is synchronised with the scene (meshes and textures added or deleted) only
       after :class:`SceneRenderer` changed the scene (``scene_changed``), not in every pass:
       pyrender walks every cached mesh's material for that.
 
-    Only these four methods differ; the framebuffers are pyrender's own.
+    Together these halve the cost of a label pass on llvmpipe. Only the four methods below
+    differ, and the class adds no state but the ``scene_changed`` flag; the framebuffers are
+    pyrender's own.
     """
 
     scene_changed = True

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from posenet.data import SceneDataset
-from posenet.data.dataset_config import DEFAULT_K
 from posenet.data.generate import generate_dataset, load_dataset_config
+from posenet.geometry.camera import DEFAULT_K
 from posenet.geometry.symmetry import Symmetry
 
 

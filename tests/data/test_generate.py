@@ -29,6 +29,9 @@ def _small(tiny_config):
                                "train_instances": 1, "test_instances": 1})
 
 
+# Tests that start worker processes share one xdist worker (make test uses --dist loadgroup),
+# so that two pools of spawned renderers do not fight over the two cores.
+@pytest.mark.xdist_group("worker_pools")
 def test_same_bytes_for_one_and_two_workers(tmp_path, tiny_config):
     config = _small(tiny_config)
     one = generate_dataset(config, tmp_path / "one", num_scenes=3, seed=7, workers=1, progress=False)
@@ -56,6 +59,7 @@ def test_resume_replaces_an_interrupted_scene_and_extends(tmp_path, tiny_config)
     assert _files(root) == reference
 
 
+@pytest.mark.xdist_group("worker_pools")
 def test_resume_after_killing_the_command_line(tmp_path, tiny_config):
     config = _small(tiny_config)
     config_dir = tmp_path / "configs" / "dataset"
@@ -120,3 +124,67 @@ def test_dataset_configs_load():
     assert load_dataset_config("meshes", mesh_dir="/data/m")["models"]["mesh_dir"] == "/data/m"
     with pytest.raises(ValueError, match="available"):
         load_dataset_config("imagenet")
+
+
+def test_other_configs_generate(tmp_path, tiny_config):
+    small = {"image_size": [48, 64], "camera": {"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
+             "scene": {"min_visible_pixels": 5, "num_objects": [1, 2], "object_depth": [0.5, 0.7]}}
+    instance = load_dataset_config("instance")
+    instance.update(small, scene={**instance["scene"], **small["scene"]})
+    root = generate_dataset(instance, tmp_path / "instance", num_scenes=2, progress=False)
+    meta = json.loads((root / "scenes" / "000000" / "meta.json").read_text())
+    assert meta["table_normal"] is None and meta["objects"]
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    trimesh.creation.box((0.1, 0.05, 0.08)).export(folder / "box.ply")
+    trimesh.creation.capsule(height=0.06, radius=0.03).export(folder / "capsule.obj")
+    meshes = load_dataset_config("meshes", mesh_dir=str(folder))
+    meshes.update(small, scene={**meshes["scene"], **small["scene"]})
+    root = generate_dataset(meshes, tmp_path / "meshes_ds", num_scenes=2, progress=False)
+    models = json.loads((root / "models" / "models.json").read_text())["models"]
+    assert [m["name"] for m in models] == ["box", "capsule"]
+
+
+def test_depth_sensor_and_background_images(tmp_path, tiny_config):
+    import cv2
+    import numpy as np
+
+    from posenet.data import SceneDataset
+    from posenet.geometry.camera import backproject_depth
+
+    images = tmp_path / "backgrounds"
+    images.mkdir()
+    cv2.imwrite(str(images / "wall.png"), np.full((60, 80, 3), (10, 200, 30), np.uint8))  # BGR
+    config = _small(tiny_config)
+    config["depth_sensor"] = {"enabled": True}
+    config["randomization"] = {"background_dir": str(images)}
+    config["scene"]["table_half_size"] = [0.35, 0.35]  # small enough for the background to show
+    root = generate_dataset(config, tmp_path / "noisy", num_scenes=1, progress=False)
+    item = SceneDataset(root)[0]
+    surface = item["depth_clean"] > 0
+    assert np.all(item["depth"][~surface] == 0)
+    assert np.any((item["depth"] == 0) & surface)  # dropout at edges
+    noise = (item["depth"] - item["depth_clean"])[(item["depth"] > 0) & surface]
+    assert 0.0005 < noise.std() < 0.01
+    # the coordinates follow the clean depth, not the noisy one
+    obj = item["objects"][0]
+    visible = item["mask"] == obj["instance_id"]
+    clean = (backproject_depth(item["depth_clean"].astype(np.float64), item["K"], visible) - obj["t"]) @ obj["R"]
+    assert np.abs(clean - item["coords"][visible]).max() < 1e-5
+    empty = cv2.erode((~surface).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    assert empty.any() and np.all(item["rgb"][empty] == (30, 200, 10))  # the user's image, as RGB
+    with pytest.raises(ValueError, match="randomization.background_dir"):
+        generate_dataset(tiny_config(randomization={"background_dir": str(tmp_path / "none")}), tmp_path / "x",
+                         num_scenes=1)
+
+
+@pytest.mark.xdist_group("worker_pools")
+def test_a_worker_that_cannot_start_raises_instead_of_hanging(tmp_path, tiny_config):
+    from posenet.data.scene_format import SceneFormatError
+
+    config = _small(tiny_config)
+    root = generate_dataset(config, tmp_path / "broken", num_scenes=1, progress=False)
+    mesh = sorted((root / "models").glob("*.ply"))[0]
+    mesh.write_bytes(b"ply\ngarbage")
+    with pytest.raises(SceneFormatError, match=mesh.name):
+        generate_dataset(config, root, num_scenes=3, workers=2, progress=False)

@@ -12,6 +12,7 @@ from posenet.assets.procedural import make_instance
 from posenet.data.dataset_config import DatasetConfig
 from posenet.data.labels import bounding_box, compute_labels, handle_visible, object_coordinates
 from posenet.data.synthesis import synthesize_sample
+from posenet.geometry.camera import backproject_depth
 from posenet.render.renderer import shared_renderer
 from posenet.render.scene import PlacedObject, SceneDescription
 
@@ -20,12 +21,11 @@ def _check_exact(sample, tolerance=5e-4, share=0.99, surface_samples=300):
     """Both exactness checks of the issue on every labelled object of a sample."""
     labels = sample.labels
     coords = labels.coords_image()
-    K = labels.K
     for obj in labels.objects:
         visible = labels.mask == obj.instance_id
-        v, u = np.nonzero(visible)
-        z = labels.depth_clean[v, u].astype(np.float64)
-        camera = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=1)
+        v, _ = np.nonzero(visible)
+        # posenet.geometry.camera's back-projection (row-major, like the mask), in float64
+        camera = backproject_depth(labels.depth_clean.astype(np.float64), labels.K, visible)
         # 1. back-projected depth through the inverse pose equals the stored coordinates
         expected = (obj.R.T @ (camera - obj.t).T).T
         error = np.linalg.norm(expected - coords[visible], axis=1)
