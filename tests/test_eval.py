@@ -9,14 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CONFIG_DIR, REPO_ROOT, compose_train_config
+from training_setup import CONFIG_DIR, REPO_ROOT, compose_train_config
 from posenet.metrics.bop import BopResult, read_bop_results, write_bop_results
 from posenet.metrics.nocs_map import NocsPrediction, write_nocs_results
 
 EXPECTED_FILES = {"metrics.json", "metrics.md", "error_cdfs.png", "ap_vs_threshold.png", "precision_recall.png"}
-CAMERA = {"fx": 144.4, "fy": 144.4, "cx": 79.5, "cy": 59.5}
-
-pytestmark = pytest.mark.xdist_group("eval")
 
 
 @pytest.fixture(scope="module")
@@ -27,21 +24,10 @@ def eval_module():
     return module
 
 
-def _generate(root: Path, name: str, num_scenes: int) -> Path:
-    from posenet.data.generate import generate_dataset, load_dataset_config
-
-    config = load_dataset_config(name)
-    config.update(image_size=[120, 160], camera=CAMERA, splits={"train": 0.0, "val": 0.0, "test": 1.0})
-    if name == "nocs":
-        config["models"].update(train_instances=1, test_instances=1)
-    return generate_dataset(config, root / name, num_scenes=num_scenes, seed=0, workers=1, progress=False)
-
-
 @pytest.fixture(scope="module")
-def datasets(tmp_path_factory):
-    """Tiny rendered test splits: 3 instance-level and 3 category-level scenes at 160x120."""
-    root = tmp_path_factory.mktemp("eval_data")
-    return {"instance": _generate(root, "instance", 3), "nocs": _generate(root, "nocs", 3)}
+def datasets(tiny_datasets):
+    """The session's tiny rendered datasets (64x48, 8 scenes; test splits of about 2 scenes)."""
+    return tiny_datasets
 
 
 def _images(root: Path):
@@ -158,17 +144,15 @@ def test_missing_files_and_arguments_give_clear_errors(eval_module, datasets, tm
 
 
 @pytest.fixture(scope="module")
-def smoke_checkpoint(train_module, tmp_path_factory):
-    """experiment=coords debug=smoke: a few steps on a generated 64x48 dataset."""
-    root = tmp_path_factory.mktemp("smoke_coords")
-    cfg = compose_train_config(
-        ["experiment=coords", "debug=smoke", "logger=csv", "test=false", "torch_threads=1"], root / "run", root / "data"
-    )
-    result = train_module.train(cfg)
+def smoke_checkpoint(train_module, tiny_datasets, tmp_path_factory):
+    """experiment=coords debug=smoke: a few steps on the session's tiny instance dataset."""
+    overrides = ["experiment=coords", "debug=smoke", f"data.sources.synthetic.root={tiny_datasets['instance']}",
+                 "test=false"]
+    result = train_module.train(compose_train_config(overrides, tmp_path_factory.mktemp("smoke_coords")))
     return Path(result["checkpoint"])
 
 
-def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(eval_module, smoke_checkpoint, tmp_path):
+def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(eval_module, smoke_checkpoint, datasets, tmp_path):
     out = tmp_path / "eval"
     result = _evaluate(
         eval_module, out,
@@ -190,6 +174,7 @@ def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(e
     # The written results file is scored the same way in predictions mode.
     assert len(read_bop_results(out / "predictions.csv")) == sum(r["success"] for r in records)
     root = Path(metrics["settings"]["dataset"])
+    assert root == datasets["instance"]
     again = _evaluate(eval_module, tmp_path / "again", [f"predictions={out / 'predictions.csv'}", f"data.root={root}"])
     for name in ("add_s_0.1d", "5deg5cm", "ar_mssd", "ar_mspd"):
         assert again["metrics"]["summary"][name] == pytest.approx(metrics["summary"][name])
