@@ -3,7 +3,8 @@
     python -m benchmarks.bench_data_generation [--short 12] [--long 60] [--workers 1 2]
 
 The scenes are the issue's: 640x480 tabletop scenes of 5 labelled objects (plus 0-2 distractors)
-of the six NOCS categories, every label written to disk (rgb.png, labels.npz, meta.json). The
+of the six NOCS categories, every label written to disk (rgb.png, labels.npz, meta.json), with
+both antialiasing modes of the lit pass (``render.antialiasing``: msaa, the default, and edges). The
 procedural pool is 8 train + 2 held-out instances per category, so that every worker has met
 most models before the timed part (a model's first appearance costs a one-off ~15 ms of
 crease-aware normals).
@@ -38,10 +39,11 @@ from posenet.data import scene_format, synthesis
 from posenet.data.generate import generate_dataset, load_dataset_config
 
 
-def benchmark_config() -> dict:
+def benchmark_config(antialiasing: str = "msaa") -> dict:
     config = load_dataset_config("nocs")
     config["models"].update(train_instances=8, test_instances=2)
     config["scene"].update(num_objects=[5, 5])
+    config["render"] = {"antialiasing": antialiasing}
     return config
 
 
@@ -131,34 +133,37 @@ def main() -> None:
     parser.add_argument("--short", type=int, default=20, help="scenes of the short run")
     parser.add_argument("--long", type=int, default=100, help="scenes of the long run")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--antialiasing", nargs="+", default=["msaa", "edges"], help="lit-pass modes to time")
     parser.add_argument("--profile-scenes", type=int, default=20)
     parser.add_argument("--profile-warmup", type=int, default=20)
     args = parser.parse_args()
     os.environ.setdefault("LP_NUM_THREADS", "0")
-    config = benchmark_config()
     with tempfile.TemporaryDirectory(prefix="posenet-bench-") as tmp:
-        scratch = Path(tmp)
         rows = []
-        for workers in args.workers:
-            result = throughput(config, workers, args.short, args.long, scratch)
-            rows.append([workers, result["marginal"], result["end_to_end"], result["cpu_ms"], result["capacity"],
-                         result["load"]])
+        for antialiasing in args.antialiasing:
+            scratch = Path(tmp) / antialiasing
+            scratch.mkdir()
+            for workers in args.workers:
+                result = throughput(benchmark_config(antialiasing), workers, args.short, args.long, scratch)
+                rows.append([antialiasing, workers, result["marginal"], result["end_to_end"], result["cpu_ms"],
+                             result["capacity"], result["load"]])
         write_report(
             "data_generation",
-            ["workers", "samples/s (steady)", "samples/s (end to end)", "CPU ms per sample",
+            ["antialiasing", "workers", "samples/s (steady)", "samples/s (end to end)", "CPU ms per sample",
              "samples/s on free cores", "max load average"],
             rows,
             settings={"image_size": [480, 640], "objects": 5, "distractors": [0, 2], "short": args.short,
                       "long": args.long, "cpu_count": os.cpu_count()},
             target="at least 20 samples/s with workers=2 on 2 cores",
         )
-        profile = stage_profile(config, args.profile_scenes, args.profile_warmup, scratch)
+        profile = stage_profile(benchmark_config(args.antialiasing[0]), args.profile_scenes, args.profile_warmup,
+                                Path(tmp))
         write_report(
             "data_generation_stages",
             ["stage", "CPU ms per scene"],
             [[k, v] for k, v in profile.items()],
             settings={"scenes": args.profile_scenes, "warmup": args.profile_warmup,
-                      "load_average": os.getloadavg()[0]},
+                      "antialiasing": args.antialiasing[0], "load_average": os.getloadavg()[0]},
         )
 
 

@@ -34,9 +34,8 @@ import numpy as np
 
 from posenet.assets.model import ObjectModel
 from posenet.data.dataset import SceneDataset, nocs_from_coords
-from posenet.data.dataset_config import SPLIT_NAMES
 from posenet.data.labels import bounding_box, object_coordinates
-from posenet.data.scene_format import SceneFormatError, read_json, read_rgb, write_json, write_png
+from posenet.data.scene_format import SPLIT_NAMES, SceneFormatError, read_json, read_rgb, write_json, write_png
 
 __all__ = ["IMAGES_PER_SCENE", "BopScenes", "export_bop"]
 

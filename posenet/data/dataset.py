@@ -33,8 +33,8 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from posenet.assets.model import ObjectModel
-from posenet.data.dataset_config import SPLIT_NAMES
 from posenet.data.scene_format import (
+    SPLIT_NAMES,
     SceneFormatError,
     read_dataset_info,
     read_models,

@@ -12,6 +12,8 @@ A dataset config (``configs/dataset/*.yaml``) has these groups; every key is opt
     depth_sensor    {enabled, DepthSensorModel fields}  (posenet.render.depth_sensor), off by default
     splits          {train, val, test}        scene fractions, summing to 1
     labels          {handle_min_pixels, handle_min_fraction}
+    render          {antialiasing}            "msaa" (pyrender's 4x multisampling, default) or
+                                              "edges" (posenet.render.renderer.render_rgb)
     storage         {png_compression, depth_compression}   zlib level of rgb.png (0-9; 0,
                                               the default, is fastest: 1 makes files 4x smaller
                                               for ~9 ms more per 640x480 image), and whether
@@ -32,17 +34,18 @@ from typing import Any
 import numpy as np
 
 from posenet.data.model_sources import normalize_models_config
+from posenet.data.scene_format import SPLIT_NAMES
 from posenet.geometry.camera import DEFAULT_IMAGE_SIZE, DEFAULT_K
 from posenet.render.depth_sensor import DepthSensorModel
 from posenet.render.randomization import BackgroundImages, RandomizationConfig
+from posenet.render.renderer import ANTIALIASING
 from posenet.render.sampler import SceneSamplerConfig
 
-__all__ = ["SPLIT_NAMES", "DatasetConfig", "scene_split", "to_plain"]
+__all__ = ["DatasetConfig", "scene_split", "to_plain"]
 
-SPLIT_NAMES = ("train", "val", "test")
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 _GROUPS = ("name", "image_size", "camera", "models", "scene", "randomization", "depth_sensor", "splits",
-           "labels", "storage")
+           "labels", "render", "storage")
 
 
 def to_plain(value: Any) -> Any:
@@ -117,6 +120,7 @@ class DatasetConfig:
         depth_sensor: the sensor model, or None when off.
         splits: scene fractions per split.
         handle_min_pixels, handle_min_fraction: the mug handle-visibility rule.
+        antialiasing: ``"msaa"`` or ``"edges"``, see posenet.render.renderer.
         png_compression: zlib level of rgb.png.
         depth_compression: whether depth maps are deflated in labels.npz.
     """
@@ -131,6 +135,7 @@ class DatasetConfig:
     splits: dict[str, float]
     handle_min_pixels: int
     handle_min_fraction: float
+    antialiasing: str
     png_compression: int
     depth_compression: bool
 
@@ -180,6 +185,13 @@ class DatasetConfig:
         unknown = sorted(set(labels) - {"handle_min_pixels", "handle_min_fraction"})
         if unknown:
             raise ValueError(f"labels: unknown keys {unknown}; valid keys are ['handle_min_fraction', 'handle_min_pixels']")
+        render = _group(cfg, "render")
+        unknown = sorted(set(render) - {"antialiasing"})
+        if unknown:
+            raise ValueError(f"render: unknown keys {unknown}; valid keys are ['antialiasing']")
+        antialiasing = str(render.get("antialiasing", "msaa"))
+        if antialiasing not in ANTIALIASING:
+            raise ValueError(f"render.antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}")
         storage = _group(cfg, "storage")
         unknown = sorted(set(storage) - {"png_compression", "depth_compression"})
         if unknown:
@@ -198,6 +210,7 @@ class DatasetConfig:
             splits=splits,
             handle_min_pixels=int(labels.get("handle_min_pixels", 20)),
             handle_min_fraction=float(labels.get("handle_min_fraction", 0.005)),
+            antialiasing=antialiasing,
             png_compression=png_compression,
             depth_compression=bool(storage.get("depth_compression", False)),
         )
@@ -217,6 +230,7 @@ class DatasetConfig:
                 "depth_sensor": sensor,
                 "splits": self.splits,
                 "labels": {"handle_min_pixels": self.handle_min_pixels, "handle_min_fraction": self.handle_min_fraction},
+                "render": {"antialiasing": self.antialiasing},
                 "storage": {"png_compression": self.png_compression, "depth_compression": self.depth_compression},
             }
         )

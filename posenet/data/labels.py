@@ -18,13 +18,15 @@ Convention:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from posenet.assets.model import ObjectModel
-from posenet.render.renderer import LabelRender
-from posenet.render.scene import SceneDescription
+
+if TYPE_CHECKING:  # the renderer's types only: reading labels never loads pyrender
+    from posenet.render.renderer import LabelRender
+    from posenet.render.scene import SceneDescription
 
 __all__ = [
     "HANDLE_RADIUS_MARGIN",

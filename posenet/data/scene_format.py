@@ -58,6 +58,7 @@ from posenet.geometry.symmetry import Symmetry
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "SPLIT_NAMES",
     "SceneFormatError",
     "complete_scenes",
     "is_native_dataset",
@@ -80,6 +81,7 @@ __all__ = [
 
 FORMAT_NAME = "posenet-scenes"
 FORMAT_VERSION = 1
+SPLIT_NAMES = ("train", "val", "test")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _DEFLATE_LEVEL = 1
 _TMP_PREFIX = ".tmp-"

@@ -93,5 +93,5 @@ def synthesize_sample(
     labels = compute_labels(scene, render, config.handle_min_pixels, config.handle_min_fraction)
     if config.depth_sensor is not None:
         labels.depth = config.depth_sensor.apply(labels.depth_clean, rng)
-    rgb = renderer.render_rgb(scene)
+    rgb = renderer.render_rgb(scene, config.antialiasing, render)
     return SyntheticSample(rgb=rgb, labels=labels, scene=scene)

@@ -3,36 +3,40 @@
 Importing this package sets ``PYOPENGL_PLATFORM=egl`` unless the user set it, before pyrender or
 PyOpenGL is imported, so rendering works headless on Mesa (CPU) and NVIDIA (GPU) drivers. (If
 pyrender was imported earlier in the process, set the variable before that import.)
+
+The names below are imported on first use: reading a dataset (which uses the scene and label
+types) never loads pyrender or an OpenGL library.
 """
 
 import os
+from importlib import import_module
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-from posenet.render.depth_sensor import DepthSensorModel  # noqa: E402
-from posenet.render.randomization import BackgroundImages, RandomizationConfig  # noqa: E402
-from posenet.render.renderer import LabelRender, SceneRenderer, shared_renderer  # noqa: E402
-from posenet.render.sampler import SceneSamplerConfig, sample_scene  # noqa: E402
-from posenet.render.scene import (  # noqa: E402
-    Light,
-    PlacedObject,
-    SceneDescription,
-    SurfaceMaterial,
-    TablePlane,
-)
+_HOMES = {
+    "BackgroundImages": "posenet.render.randomization",
+    "DepthSensorModel": "posenet.render.depth_sensor",
+    "LabelRender": "posenet.render.renderer",
+    "Light": "posenet.render.scene",
+    "PlacedObject": "posenet.render.scene",
+    "RandomizationConfig": "posenet.render.randomization",
+    "SceneDescription": "posenet.render.scene",
+    "SceneRenderer": "posenet.render.renderer",
+    "SceneSamplerConfig": "posenet.render.sampler",
+    "SurfaceMaterial": "posenet.render.scene",
+    "TablePlane": "posenet.render.scene",
+    "sample_scene": "posenet.render.sampler",
+    "shared_renderer": "posenet.render.renderer",
+}
 
-__all__ = [
-    "BackgroundImages",
-    "DepthSensorModel",
-    "LabelRender",
-    "Light",
-    "PlacedObject",
-    "RandomizationConfig",
-    "SceneDescription",
-    "SceneRenderer",
-    "SceneSamplerConfig",
-    "SurfaceMaterial",
-    "TablePlane",
-    "sample_scene",
-    "shared_renderer",
-]
+__all__ = sorted(_HOMES)
+
+
+def __getattr__(name: str):
+    if name in _HOMES:
+        return getattr(import_module(_HOMES[name]), name)
+    raise AttributeError(f"module 'posenet.render' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

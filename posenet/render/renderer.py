@@ -43,7 +43,9 @@ from pyrender.shader_program import ShaderProgramCache  # noqa: E402
 
 from posenet.render.scene import PlacedObject, SceneDescription, SurfaceMaterial  # noqa: E402
 
-__all__ = ["LabelRender", "SceneRenderer", "crease_normals", "shared_renderer"]
+__all__ = ["ANTIALIASING", "LabelRender", "SceneRenderer", "crease_normals", "shared_renderer"]
+
+ANTIALIASING = ("msaa", "edges")
 
 _SHADER_DIR = Path(__file__).resolve().parent / "shaders"
 _OPENGL_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -73,6 +75,22 @@ class LabelRender:
     amodal: np.ndarray
 
 
+def _edges(labels: LabelRender) -> np.ndarray:
+    """(H, W) bool: pixels whose right or lower neighbour shows another instance, or a surface
+    more than 1% nearer or farther (silhouettes against the table, the background and each
+    other, and self-occlusion edges)."""
+    depth, ids = labels.depth, labels.instance_map
+    edges = np.zeros(ids.shape, dtype=bool)
+    for axis in (0, 1):
+        a = [slice(None), slice(None)]
+        b = [slice(None), slice(None)]
+        a[axis], b[axis] = slice(0, -1), slice(1, None)
+        a, b = tuple(a), tuple(b)
+        jump = (ids[a] != ids[b]) | (np.abs(depth[a] - depth[b]) > 0.01 * np.maximum(depth[a], depth[b]))
+        edges[a] |= jump
+    return edges
+
+
 class _Readback(Renderer):
     """pyrender's renderer with leaner label passes and read-back.
 
@@ -94,6 +112,8 @@ class _Readback(Renderer):
     """
 
     scene_changed = True
+    # False: the lit pass too draws into the single-sample framebuffer (``antialiasing="edges"``).
+    multisample_lit = True
 
     def _update_context(self, scene, flags):
         if self.scene_changed:
@@ -106,15 +126,18 @@ class _Readback(Renderer):
         # Opaque far to near, then transparent far to near, as pyrender does.
         return sorted(shown, key=lambda n: (n.mesh.is_transparent, -np.linalg.norm(scene.get_pose(n)[:3, 3] - camera)))
 
+    def _single_sample(self, flags) -> bool:
+        return bool(flags & RenderFlags.SEG) or not self.multisample_lit
+
     def _configure_forward_pass_viewport(self, flags):
         super()._configure_forward_pass_viewport(flags)
-        if flags & RenderFlags.SEG and flags & RenderFlags.OFFSCREEN:
+        if self._single_sample(flags) and flags & RenderFlags.OFFSCREEN:
             GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
 
     def _read_main_framebuffer(self, scene, flags):
         width, height = self._main_fb_dims
         label_pass = bool(flags & RenderFlags.SEG)
-        if not label_pass:
+        if not self._single_sample(flags):
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
             GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
             GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
@@ -489,27 +512,42 @@ class SceneRenderer:
         camera.cx, camera.cy = scene.K[0, 2] + 0.5, scene.K[1, 2] + 0.5
         return LabelRender(instance_map=instance_map, depth=depth, amodal=amodal)
 
-    def render_rgb(self, scene: SceneDescription) -> np.ndarray:
+    def render_rgb(self, scene: SceneDescription, antialiasing: str = "msaa",
+                   labels: LabelRender | None = None) -> np.ndarray:
         """Lit, antialiased pass composited over the scene's background.
 
         Args:
             scene: the scene.
+            antialiasing: ``"msaa"``: pyrender's 4x multisampling; ``"edges"``: a single-sample
+                pass whose pixels along silhouettes and depth edges (found in the label pass)
+                are replaced by a 3x3 Gaussian blur. On llvmpipe multisampling costs about a
+                third of the lit pass at 640x480, the edge filter a tenth of that.
+            labels: this scene's label render, which ``"edges"`` reads (drawn if None).
 
         Returns:
             (H, W, 3) uint8 RGB image.
         """
+        if antialiasing not in ANTIALIASING:
+            raise ValueError(f"antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}")
         H, W = scene.image_size
+        if antialiasing == "edges" and labels is None:
+            labels = self.render_labels(scene)
         built = self._build(scene)
         pr_scene, camera = built.scene, built.camera
         camera.cx, camera.cy = scene.K[0, 2] + 0.5, scene.K[1, 2] + 0.5
         offscreen = self._viewport(W, H)
+        offscreen._renderer.multisample_lit = antialiasing == "msaa"
         rgba, _ = offscreen.render(pr_scene, flags=pyrender.RenderFlags.RGBA)
         # The resolve of the multisampled buffer averages colour and alpha over the samples with
         # a transparent black clear colour, so rgb is premultiplied by the coverage alpha:
         # out = rgb + (1 - alpha) * background, in saturating uint8 arithmetic.
         transparency = cv2.cvtColor(255 - rgba[..., 3], cv2.COLOR_GRAY2RGB)
         behind = cv2.multiply(scene.background, transparency, scale=1.0 / 255.0)
-        return cv2.add(np.ascontiguousarray(rgba[..., :3]), behind)
+        rgb = cv2.add(np.ascontiguousarray(rgba[..., :3]), behind)
+        if antialiasing == "edges":
+            edges = cv2.dilate(_edges(labels).astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool)
+            rgb[edges] = cv2.GaussianBlur(rgb, (3, 3), 0.7)[edges]
+        return rgb
 
     def close(self) -> None:
         """Release the OpenGL context (a new one is created on the next render)."""

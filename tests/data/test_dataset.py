@@ -129,3 +129,13 @@ def test_errors_name_the_path(tiny_dataset, tmp_path):
     shutil.rmtree(broken / "scenes" / "000003")
     with pytest.raises(ValueError, match="incomplete"):
         SceneDataset(broken)
+
+
+def test_reading_a_dataset_loads_no_renderer(tiny_dataset):
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom posenet.data import SceneDataset\nimport posenet.data.bop_format\n"
+            f"SceneDataset({str(tiny_dataset)!r})[0]\n"
+            "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules, 'renderer loaded'\n")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)

@@ -194,3 +194,31 @@ def test_results_do_not_depend_on_what_was_drawn_before():
     assert np.array_equal(again_labels.instance_map, first_labels.instance_map)
     assert np.array_equal(again_labels.depth, first_labels.depth)
     assert np.array_equal(renderer.render_rgb(_scene([front, back])), first_rgb)
+
+
+def test_edge_antialiasing_matches_multisampling_away_from_edges():
+    front, back = _two_boxes()
+    background = np.zeros((*SIZE, 3), np.uint8)
+    background[:, :, 2] = 180
+    scene = _scene([front, back], background=background)
+    renderer = shared_renderer()
+    labels = renderer.render_labels(scene)
+    msaa = renderer.render_rgb(scene)
+    edges = renderer.render_rgb(scene, antialiasing="edges", labels=labels)
+    ids = labels.instance_map
+    near = np.zeros(SIZE, np.uint8)
+    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(0, -1))),
+                 ((slice(1, None), slice(None)), (slice(0, -1), slice(None)))):
+        step = ids[a] != ids[b]
+        near[a] |= step
+        near[b] |= step
+    near = cv2.dilate(near, np.ones((5, 5), np.uint8)).astype(bool)
+    assert np.array_equal(edges[~near], msaa[~near])  # interiors shade the same
+    # along silhouettes both blend object and background: neither keeps hard steps
+    row = SIZE[0] // 2
+    for image in (msaa, edges):
+        steps = np.abs(np.diff(image[row, :, 2].astype(int)))
+        assert steps.max() < 180
+    assert np.array_equal(renderer.render_rgb(scene, antialiasing="edges"), edges)
+    with pytest.raises(ValueError, match="antialiasing"):
+        renderer.render_rgb(scene, antialiasing="fxaa")
