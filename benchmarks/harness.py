@@ -123,3 +123,34 @@ def write_report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]
     tmp.write_text(json.dumps(payload, indent=2, default=str))
     os.replace(tmp, path)
     return path
+
+
+def torch_devices(names: Sequence[str]) -> list[Any]:
+    """The torch devices among ``names`` ("cpu", "cuda") that this machine has, in order."""
+    import torch
+
+    return [torch.device(n) for n in names if n == "cpu" or (n == "cuda" and torch.cuda.is_available())]
+
+
+def synchronizer(device: Any) -> Callable[[], None] | None:
+    """What :func:`time_call` needs as ``sync`` to time work on ``device`` (None on the CPU)."""
+    import torch
+
+    return torch.cuda.synchronize if torch.device(device).type == "cuda" else None
+
+
+def use_threads(threads: int) -> dict[str, Any]:
+    """Run torch, and the OpenMP libraries first imported after this call (open3d), on ``threads``
+    threads; returns the settings to record with the figures."""
+    import torch
+
+    if threads < 1:
+        raise ValueError(f"threads: expected >= 1, got {threads}")
+    torch.set_num_threads(threads)
+    # OpenMP reads it when a library's runtime starts, at the library's first import.
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    return {
+        "torch_threads": torch.get_num_threads(),
+        "omp_num_threads": threads,
+        "load_average": os.getloadavg(),
+    }

@@ -60,6 +60,8 @@ _MIN_POINTS = {"point_to_point": 3, "point_to_plane": 6, "plane_to_plane": 3}
 # unchanged (pseudo-inverse): a rotationally symmetric object (can, bottle, bowl) does not
 # constrain the rotation about its axis, and a plain solve would spin it at random.
 _RELATIVE_EIGENVALUE_FLOOR = 1e-10
+# The KD-tree first looks for each pair within this many times the previous iteration's rmse.
+_TYPICAL_DISTANCE_RMSE = 2.0
 # How far init may be from a rigid transform (float32 compositions drift by about 1e-6).
 _RIGID_TOLERANCE = 1e-4
 
@@ -396,9 +398,9 @@ def _icp_torch(
         target_covariances = _plane_covariances(target_normals.to(accumulate), epsilon)
         source_normals = source_normals.to(accumulate)
 
-    def pair(clouds: Tensor, transform: Tensor) -> _Pairing:
+    def pair(clouds: Tensor, transform: Tensor, typical_distance: Tensor | None = None) -> _Pairing:
         moved = _transform_points(transform.to(source.dtype), source[clouds])
-        distance, index = search.query(moved, problem.max_distance, clouds)
+        distance, index = search.query(moved, problem.max_distance, clouds, typical_distance)
         kept = (index >= 0) & source_valid[clouds]
         pairs = kept.sum(-1)
         squared = torch.where(kept, distance.to(accumulate) ** 2, 0.0).sum(-1)
@@ -439,7 +441,8 @@ def _icp_torch(
             break
         step = update(clouds, transform[clouds, :3, :3], pairing)
         transform[clouds] = step @ transform[clouds]
-        paired = pair(clouds, transform[clouds])
+        # Most pairs stay within twice the last rmse: a tight first bound for the KD-tree.
+        paired = pair(clouds, transform[clouds], _TYPICAL_DISTANCE_RMSE * pairing.rmse)
         done = ((paired.fitness - pairing.fitness).abs() < problem.tolerance) & (
             (paired.rmse - pairing.rmse).abs() < problem.tolerance
         )

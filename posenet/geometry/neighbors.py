@@ -3,7 +3,8 @@
 Two engines answer the same questions:
 
 - ``"kdtree"``: one :class:`scipy.spatial.cKDTree` per cloud, built once over the cloud's valid
-  points and queried with all CPU cores (``workers=-1``). The choice on the CPU.
+  points and queried with as many threads as torch uses (``torch.get_num_threads()``, so that
+  ``torch.set_num_threads`` governs the whole search). The choice on the CPU.
 - ``"brute_force"``: batched squared distances on the tensor's device, computed for a chunk of
   query points of every cloud at a time so that at most ``max(chunk_elements, B * M)`` distances
   exist at once (B clouds of M points; default ``2**24``, 64 MiB in float32). The choice on GPUs,
@@ -150,7 +151,11 @@ class NearestNeighbors:
             self._centre, self._centred, self._norms = _centred(points, self.valid)
 
     def query(
-        self, queries: Tensor, max_distance: float = math.inf, clouds: Tensor | None = None
+        self,
+        queries: Tensor,
+        max_distance: float = math.inf,
+        clouds: Tensor | None = None,
+        typical_distance: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """The nearest target point of every query point, in the query's own cloud.
 
@@ -158,6 +163,11 @@ class NearestNeighbors:
             queries: query points, shape (B', N, 3), one set per cloud in ``clouds``.
             max_distance: neighbours farther than this are reported as missing.
             clouds: indices (B',) of the target clouds to search; None means all B in order.
+            typical_distance: a guess of most neighbours' distance per cloud, shape (B',), or
+                None. The KD-tree then searches within it first and only the queries it leaves
+                without a neighbour within ``max_distance``: the same result, and faster when
+                the guess holds for most queries, as a tight bound prunes most of the tree (ICP
+                passes twice the previous iteration's rmse). Ignored by the brute force.
 
         Returns:
             - distance: Euclidean distance to the neighbour, shape (B', N), inf where missing.
@@ -173,7 +183,7 @@ class NearestNeighbors:
                 f"queries: expected shape ({cloud_ids.numel()}, N, 3), got {tuple(queries.shape)}"
             )
         if self.method == "kdtree":
-            return self._query_kdtree(queries, max_distance, cloud_ids)
+            return self._query_kdtree(queries, max_distance, cloud_ids, typical_distance)
         index = self._query_brute_force(queries, cloud_ids)
         targets = self.points[cloud_ids.unsqueeze(-1), index.clamp(min=0)]
         distance = torch.linalg.vector_norm(queries - targets, dim=-1)
@@ -181,18 +191,37 @@ class NearestNeighbors:
         return distance.masked_fill(missing, math.inf), index.masked_fill(missing, -1)
 
     def _query_kdtree(
-        self, queries: Tensor, max_distance: float, clouds: Tensor
+        self,
+        queries: Tensor,
+        max_distance: float,
+        clouds: Tensor,
+        typical_distance: Tensor | None,
     ) -> tuple[Tensor, Tensor]:
         queries_np = queries.detach().cpu().double().numpy()
+        guesses = (
+            np.full(len(queries_np), np.inf)
+            if typical_distance is None
+            else typical_distance.detach().cpu().double().numpy()
+        )
         distance = np.full(queries.shape[:2], np.inf)
         index = np.full(queries.shape[:2], -1, dtype=np.int64)
-        for row, cloud in enumerate(clouds.tolist()):
+        workers = torch.get_num_threads()
+        for row, (cloud, guess) in enumerate(zip(clouds.tolist(), guesses)):
             tree = self._trees[cloud]
             if tree is None:
                 continue
+            points = queries_np[row]
+            bound = guess if 0.0 < guess < max_distance else max_distance
             found_distance, found = tree.query(
-                queries_np[row], k=1, distance_upper_bound=max_distance, workers=-1
+                points, k=1, distance_upper_bound=bound, workers=workers
             )
+            # A neighbour found within the tighter bound is the nearest overall; only the
+            # others need the full search.
+            retry = np.flatnonzero(found >= tree.n) if bound < max_distance else ()
+            if len(retry):
+                found_distance[retry], found[retry] = tree.query(
+                    points[retry], k=1, distance_upper_bound=max_distance, workers=workers
+                )
             hit = found < tree.n
             index[row, hit] = self._valid_indices[cloud][found[hit]]
             distance[row, hit] = found_distance[hit]
@@ -303,7 +332,7 @@ def _knn_kdtree(points: Tensor, valid: Tensor, k: int) -> Tensor:
         if kept.size == 0:
             continue
         tree = cKDTree(cloud[kept], balanced_tree=False, compact_nodes=False)
-        _, found = tree.query(cloud[kept], k=k, workers=-1)
+        _, found = tree.query(cloud[kept], k=k, workers=torch.get_num_threads())
         found = np.asarray(found).reshape(kept.size, k)
         hit = found < tree.n
         rows = np.full((kept.size, k), -1, dtype=np.int64)

@@ -194,7 +194,7 @@ def _required_iterations(inlier_ratio: Tensor, confidence: float, max_iterations
     return needed.clamp(max=max_iterations).long()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _horn_tables(device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
     """Constant tables of :func:`_horn_rotations` on ``device``.
 

@@ -139,3 +139,23 @@ def test_nan_padding_is_ignored(engine):
     found_distance, found = NearestNeighbors(padded, mask, engine).query(points[:, :5] + 1e-6)
     assert torch.equal(found, torch.arange(5)[None])
     assert bool(torch.isfinite(found_distance).all())
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_typical_distance_guess_never_changes_the_result(engine):
+    generator = torch.Generator().manual_seed(11)
+    targets = torch.rand(3, 300, 3, generator=generator, dtype=torch.float64)
+    queries = torch.rand(3, 200, 3, generator=generator, dtype=torch.float64)
+    max_distance = 0.1
+    search = NearestNeighbors(targets, method=engine)
+    # Per cloud: far too small (almost every query searched again), about right, too large.
+    guess = torch.tensor([1e-4, 0.04, 5.0], dtype=torch.float64)
+    distance, index = search.query(queries, max_distance, typical_distance=guess)
+    for b in range(3):
+        pairwise = _pairwise(queries[b].numpy(), targets[b].numpy())
+        within = pairwise.min(-1) <= max_distance
+        np.testing.assert_array_equal(index[b].numpy(), np.where(within, pairwise.argmin(-1), -1))
+        np.testing.assert_allclose(
+            distance[b].numpy(), np.where(within, pairwise.min(-1), np.inf), rtol=1e-12
+        )
+    assert 0.2 < float((index[0] >= 0).double().mean()) < 1.0
