@@ -44,7 +44,14 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from benchmarks.harness import synchronizer, time_call, torch_devices, use_threads, write_report
+from benchmarks.harness import (
+    add_run_options,
+    synchronizer,
+    time_call,
+    torch_devices,
+    use_threads,
+    write_report,
+)
 from posenet.geometry.ransac import SAMPLE_SIZE, ransac_umeyama
 from posenet.geometry.rotations import random_rotations
 from posenet.metrics.pose import rotation_error
@@ -323,17 +330,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--objects", type=int, nargs="+", default=[1, 16, 64])
     parser.add_argument("--points", type=int, default=2000, help="correspondences per object")
     parser.add_argument("--outliers", type=float, default=0.3, help="share of gross outliers")
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=1, help="torch and OpenMP threads")
     parser.add_argument("--scaling-points", type=int, nargs="+", default=[500, 2000, 8000])
     parser.add_argument("--scaling-objects", type=int, nargs="+", default=[1, 16, 64])
-    parser.add_argument(
-        "--devices",
-        nargs="+",
-        default=["cpu", "cuda"],
-        choices=["cpu", "cuda"],
-        help="posenet's devices (cuda only where available)",
-    )
+    add_run_options(parser)
     args = parser.parse_args(argv)
     settings = {
         **vars(args),

@@ -35,7 +35,14 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from benchmarks.harness import synchronizer, time_call, torch_devices, use_threads, write_report
+from benchmarks.harness import (
+    add_run_options,
+    synchronizer,
+    time_call,
+    torch_devices,
+    use_threads,
+    write_report,
+)
 from posenet.assets.procedural import make_instance
 from posenet.geometry.icp import icp
 
@@ -224,17 +231,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--points", type=int, default=10_000, help="points per cloud")
     parser.add_argument("--iterations", type=int, default=30)
     parser.add_argument("--clouds", type=int, nargs="+", default=[1, 32])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=1, help="torch, KD-tree and OpenMP threads")
     parser.add_argument("--scaling-points", type=int, nargs="+", default=[2500, 10_000, 40_000])
     parser.add_argument("--scaling-clouds", type=int, nargs="+", default=[1, 8])
-    parser.add_argument(
-        "--devices",
-        nargs="+",
-        default=["cpu", "cuda"],
-        choices=["cpu", "cuda"],
-        help="posenet's devices (cuda only where available)",
-    )
+    add_run_options(parser)
     args = parser.parse_args(argv)
     settings = {
         **vars(args),

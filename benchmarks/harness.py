@@ -129,7 +129,8 @@ def torch_devices(names: Sequence[str]) -> list[Any]:
     """The torch devices among ``names`` ("cpu", "cuda") that this machine has, in order."""
     import torch
 
-    return [torch.device(n) for n in names if n == "cpu" or (n == "cuda" and torch.cuda.is_available())]
+    available = {"cpu": True, "cuda": torch.cuda.is_available()}
+    return [torch.device(name) for name in names if available.get(name, False)]
 
 
 def synchronizer(device: Any) -> Callable[[], None] | None:
@@ -154,3 +155,16 @@ def use_threads(threads: int) -> dict[str, Any]:
         "omp_num_threads": threads,
         "load_average": os.getloadavg(),
     }
+
+
+def add_run_options(parser: Any) -> None:
+    """The options every timing benchmark takes: --repeats, --threads and --devices."""
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs after one warm-up")
+    parser.add_argument("--threads", type=int, default=1, help="torch and OpenMP threads")
+    parser.add_argument(
+        "--devices",
+        nargs="+",
+        default=["cpu", "cuda"],
+        choices=["cpu", "cuda"],
+        help="torch devices to run on (cuda only where available)",
+    )
