@@ -39,6 +39,12 @@ from posenet.data import scene_format, synthesis
 from posenet.data.generate import generate_dataset, load_dataset_config
 
 
+QUICK_ARGS = (
+    "--short", "2", "--long", "4", "--workers", "1", "--profile-scenes", "2", "--profile-warmup", "1"
+)
+"""Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
+
+
 def benchmark_config(antialiasing: str = "msaa") -> dict:
     config = load_dataset_config("nocs")
     config["models"].update(train_instances=8, test_instances=2)

@@ -28,6 +28,10 @@ from posenet.grasp.synthesis import synthesize_grasps
 from posenet.grasp.target import GraspTarget
 
 
+QUICK_ARGS = ("--candidates", "50", "--repeats", "1")
+"""Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
+
+
 def _meshes() -> dict[str, trimesh.Trimesh]:
     meshes = {
         "box 4x6x3 cm": trimesh.creation.box(extents=(0.04, 0.06, 0.03)),

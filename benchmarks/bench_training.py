@@ -30,6 +30,8 @@ from benchmarks.harness import time_call, write_report
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("nocs", "coords", "direct", "rotation_pose", "rotation_sanity")
+QUICK_ARGS = ("--experiments", "rotation_sanity", "--steps", "3", "--repeats", "1")
+"""Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
 
 
 def _config(experiment: str, scenes: int, workers: int):

@@ -17,7 +17,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-RESULTS_DIR = Path(__file__).resolve().parent / "results"
+# POSENET_BENCHMARK_RESULTS redirects the JSON files (benchmarks.run --quick writes to results/quick).
+RESULTS_DIR = Path(
+    os.environ.get("POSENET_BENCHMARK_RESULTS", Path(__file__).resolve().parent / "results")
+)
 _LIBRARIES = ("torch", "numpy", "scipy", "open3d", "opencv-python-headless", "pyrender", "trimesh",
               "roma", "lightning")
 

@@ -6,9 +6,10 @@ A benchmark is a module ``benchmarks/bench_<name>.py`` that runs as
 ``python -m benchmarks.bench_<name> [options]``, prints markdown tables and writes
 ``benchmarks/results/<table>.json`` through :mod:`benchmarks.harness`. It declares
 ``QUICK_ARGS``, a literal tuple of the options of its smoke configuration, which ``--quick``
-passes (the whole quick run takes about a minute on 2 cores). Each benchmark runs in a fresh
-interpreter, so that the threads, imports and memory of one do not change the figures of the
-next; their output passes through as it comes. The exit status is 1 when any benchmark failed,
+passes (the whole quick run takes about a minute on 2 cores), writing its JSON files to
+``benchmarks/results/quick/`` so that they never replace full figures. Each benchmark runs in a
+fresh interpreter, so that the threads, imports and memory of one do not change the figures of
+the next; their output passes through as it comes. The exit status is 1 when any benchmark failed,
 after all have run.
 """
 
@@ -64,13 +65,18 @@ def select(available: Sequence[str], only: str | None) -> list[str]:
     return names
 
 
-def run(name: str, path: Path, args: Sequence[str]) -> tuple[int, float]:
-    """Run one benchmark in a fresh interpreter; returns its exit status and wall seconds."""
+def run(name: str, path: Path, args: Sequence[str], results: Path | None) -> tuple[int, float]:
+    """Run one benchmark in a fresh interpreter; returns its exit status and wall seconds.
+
+    ``results`` is where its JSON files go, None for :mod:`benchmarks.harness`'s default.
+    """
     command = [sys.executable, "-m", f"benchmarks.{path.stem}", *args]
     print(f"\n# {name}: {' '.join(command[2:])}\n", flush=True)
     env = {**os.environ}
     env.setdefault("PYOPENGL_PLATFORM", "egl")
     env.setdefault("WANDB_MODE", "offline")
+    if results is not None:
+        env["POSENET_BENCHMARK_RESULTS"] = str(results)
     start = time.perf_counter()
     status = subprocess.run(command, cwd=BENCHMARKS_DIR.parent, env=env, check=False).returncode
     return status, time.perf_counter() - start
@@ -99,7 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"\n# {name}: not run: {error}", flush=True)
             summary.append((name, 1, 0.0))
             continue
-        status, seconds = run(name, available[name], options)
+        # Smoke figures must not replace the full ones.
+        results = BENCHMARKS_DIR / "results" / "quick" if args.quick else None
+        status, seconds = run(name, available[name], options, results)
         summary.append((name, status, seconds))
     print("\n# summary\n")
     for name, status, seconds in summary:
