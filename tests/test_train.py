@@ -52,6 +52,16 @@ def test_the_sweep_composes_for_every_representation(experiment, representation,
     assert "test_errors" in cfg.callbacks
 
 
+@pytest.mark.parametrize("experiment", ["nocs_gpu", "rotation_pose_gpu"])
+def test_gpu_experiments_compose(experiment, tmp_path):
+    cfg = compose_train_config([f"experiment={experiment}"], tmp_path)
+    assert cfg.trainer.accelerator == "gpu" and cfg.data.crop.crop_size == 128
+    model = instantiate(cfg.model)
+    assert model.hparams.get("crop_size", 128) == 128
+    instantiate(cfg.data)
+    OmegaConf.to_container(cfg, resolve=True)
+
+
 @pytest.mark.parametrize(
     "group, expected",
     [("gpu", {"accelerator": "gpu", "precision": "32-true"}), ("ddp", {"strategy": "ddp", "sync_batchnorm": True}),

@@ -41,6 +41,8 @@ Convention:
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -57,6 +59,8 @@ from posenet.geometry.camera import depth_to_point_map
 from posenet.geometry.symmetry import Symmetry
 
 __all__ = ["CLASS_KEYS", "ObjectCropDataset", "collate_crops"]
+
+log = logging.getLogger(__name__)
 
 CLASS_KEYS = ("category", "object")
 _Y_AXIS = np.array([0.0, 1.0, 0.0])
@@ -159,7 +163,12 @@ class ObjectCropDataset(Dataset):
     def regions(self) -> list[_Region]:
         """The kept region of every item, read from the scenes on first use."""
         if self._regions is None:
+            start = time.perf_counter()
             self._regions = [region for index in range(len(self.scenes)) for region in self._scene_regions(index)]
+            log.info(
+                "crops: %d objects from %d scenes of %s in %.1f s",
+                len(self._regions), len(self.scenes), getattr(self.scenes, "root", "memory"), time.perf_counter() - start,
+            )
         return self._regions
 
     def __len__(self) -> int:

@@ -20,8 +20,9 @@ synthetic set and a BOP-format real set). Validation and test crops come from ev
 has the split, in order.
 
 ``prepare_data`` (run once per node by Lightning) generates a missing source that has a
-``generate`` entry, saying so in one log line, reuses an existing one, and raises a ValueError
-naming the path for a missing source it cannot generate.
+``generate`` entry, saying so in one log line, finishes an interrupted generation the same way,
+reuses a complete one, and raises a ValueError naming the path for a missing source it cannot
+generate.
 """
 
 from __future__ import annotations
@@ -175,21 +176,33 @@ class PoseDataModule(pl.LightningDataModule):
     # ------------------------------------------------------------------ data on disk
     def prepare_data(self) -> None:
         """Generate every missing source that says how; refuse a missing one that does not."""
+        from posenet.data import SceneDataset
+
         for name, source in self.sources.items():
             root = Path(source["root"])
-            if root.exists():
-                continue
             generate = source.get("generate")
-            if not generate:
+            if root.exists():
+                try:
+                    SceneDataset(root)
+                    continue
+                except ValueError:
+                    # An interrupted generation is finished by the generator; anything else that
+                    # is not a dataset is reported as it is.
+                    if not generate or not (root / "dataset.json").is_file():
+                        raise
+                state = "is unfinished, finishing"
+            elif not generate:
                 raise ValueError(
                     f"sources.{name}.root: no dataset at {root}, and the source has no 'generate' "
                     f"entry to create it; generate it (python -m posenet.data.generate) or fix the path"
                 )
+            else:
+                state = "is missing, generating"
             from posenet.data.generate import generate_dataset
 
             log.info(
-                "dataset %s: %s is missing, generating %d scenes (seed %d, %d workers)",
-                name, root, int(generate["num_scenes"]), int(generate.get("seed", 0)), int(generate.get("workers", 1)),
+                "dataset %s: %s %s %d scenes (seed %d, %d workers)",
+                name, root, state, int(generate["num_scenes"]), int(generate.get("seed", 0)), int(generate.get("workers", 1)),
             )
             generate_dataset(
                 generate["dataset"],

@@ -199,31 +199,33 @@ class DenseCorrespondence(pl.LightningModule):
 
     # ----------------------------------------------------------------- pose fitting
     def fit_pose(self, batch: dict[str, Tensor], seed: int = 0) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Poses fitted to the predicted correspondences.
+        """Poses fitted to the predicted correspondences, as evaluation fits them
+        (:func:`posenet.inference.dense_fitting.fit_nocs_similarity` or
+        :func:`~posenet.inference.dense_fitting.fit_rigid`: SPD's corrected RANSAC-Umeyama).
 
         Args:
-            batch: a batch with ``rgb``, ``class_index`` and ``points``.
+            batch: a batch with ``rgb``, ``class_index``, ``points``, ``center``, ``extents`` and
+                ``diagonal``.
             seed: seed of the RANSAC samples.
 
         Returns:
             ``(scale (B,), R (B, 3, 3), t (B, 3), success (B,) bool)``; failed fits (too few
-            points, too few inliers) have ``success`` False and are counted as misses.
+            points, too few inliers) have ``success`` False and NaN poses, and count as misses.
         """
+        from posenet.inference.dense_fitting import fit_nocs_similarity, fit_rigid, flatten_crop_grid
+
         mask_logits, prediction = self(batch["rgb"], batch["class_index"])
-        normalized = self.decode_coordinates(prediction)  # (B, 3, L, L)
+        normalized = self.decode_coordinates(prediction)
         points = batch["points"]
         valid = ((torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)).flatten(1)
-        dst = flatten_crop_grid(points)
-        options = {
-            "threshold": self.hparams.ransac_threshold,
-            "max_iterations": self.hparams.ransac_iterations,
-            "seed": seed,
-        }
+        dst = flatten_crop_grid(points).double()
+        options = {"threshold": self.hparams.ransac_threshold, "max_iterations": self.hparams.ransac_iterations, "seed": seed}
         if self.frame == "nocs":
-            fit = fit_nocs_similarity(flatten_crop_grid(normalized), dst, valid, **options)
+            fit = fit_nocs_similarity(flatten_crop_grid(normalized).double(), dst, valid, **options)
         else:
-            src = flatten_crop_grid(self.fit_source(normalized, batch))
-            fit = fit_rigid(src, dst, valid, extents=batch["extents"], **options)
+            src = flatten_crop_grid(self.fit_source(normalized, batch)).double()
+            # The box diagonal bounds the model's diameter from above.
+            fit = fit_rigid(src, dst, valid, extents=batch["extents"].double(), diameter=batch["diagonal"].double(), **options)
         dtype = points.dtype
         return fit.scale.to(dtype), fit.R.to(dtype), fit.t.to(dtype), fit.success
 

@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 import torch
 
@@ -99,4 +98,4 @@ def test_mug_without_visible_handle_is_scored_as_symmetric(fake_scenes):
     item = ObjectCropDataset(fake_scenes, classes="category")[0]
     torch.testing.assert_close(item["symmetry_axis"], torch.tensor([0.0, 1.0, 0.0]))
     assert item["symmetry_transforms"].shape == (1, 4, 4)  # the loss keeps the mug asymmetric
-    assert np.isclose(item["class_index"].item(), 5)
+    assert item["class_index"].item() == 5  # mug, category id 6

@@ -107,12 +107,23 @@ def test_prepare_data_generates_once_and_then_reuses(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="posenet.data.datamodule"):
         module.prepare_data()
     lines = [r.getMessage() for r in caplog.records if r.name == "posenet.data.datamodule"]
-    assert len(lines) == 1 and str(root) in lines[0] and "generating 2 scenes" in lines[0]
+    assert len(lines) == 1 and str(root) in lines[0] and "is missing, generating 2 scenes" in lines[0]
     assert len(SceneDataset(root)) == 2
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="posenet.data.datamodule"):
         module.prepare_data()
     assert not [r for r in caplog.records if r.name == "posenet.data.datamodule"]
+    # An interrupted generation (a scene missing) is finished, not reported as a new dataset.
+    import shutil
+
+    shutil.rmtree(root / "scenes" / "000001")
+    with pytest.raises(ValueError, match="incomplete"):
+        SceneDataset(root)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="posenet.data.datamodule"):
+        module.prepare_data()
+    assert "is unfinished, finishing" in caplog.records[-1].getMessage()
+    assert len(SceneDataset(root)) == 2
 
 
 def test_a_missing_source_without_generate_names_its_path(tmp_path):

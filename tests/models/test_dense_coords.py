@@ -16,14 +16,13 @@ def _model(**options):
     return DenseCoords(num_classes=2, encoder="small", base_channels=8, levels=4, decoder_width=32, **options)
 
 
-@pytest.mark.parametrize("coordinates, shape", [("l1", (6, 3, 16, 16)), ("bins", (6, 3, 16, 16, 16))])
+@pytest.mark.parametrize("coordinates, shape", [("l1", (6, 3, 16, 16)), ("bins", (6, 3, 10, 16, 16))])
 def test_outputs_of_the_crop_class(fake_scenes, coordinates, shape):
-    model = _model(coordinates=coordinates, bins=16)
+    model = _model(coordinates=coordinates, bins=10)
     batch = _batch(fake_scenes)
     mask_logits, prediction = model(batch["rgb"], batch["class_index"])
     assert mask_logits.shape == (6, 16, 16)
-    expected = shape if coordinates == "l1" else (6, 3, 16, 16, 16)
-    assert prediction.shape == expected
+    assert prediction.shape == shape
     decoded = model.decode_coordinates(prediction)
     assert decoded.shape == (6, 3, 16, 16) and decoded.min() >= 0 and decoded.max() <= 1
 
