@@ -355,7 +355,22 @@ def _plane_to_plane_update(
 
 
 def _transform_points(transform: Tensor, points: Tensor) -> Tensor:
-    return points @ transform[..., :3, :3].transpose(-1, -2) + transform[..., None, :3, 3]
+    # One fused product and sum: on the CPU a batched product with 3-wide matrices costs several
+    # elementwise passes' worth.
+    return torch.baddbmm(
+        transform[..., None, :3, 3], points, transform[..., :3, :3].transpose(-1, -2)
+    )
+
+
+def _gather_points(values: Tensor, clouds: Tensor, index: Tensor) -> Tensor:
+    """``values[clouds[a], index[a, n]]`` for values (B, M, C), clouds (A,), index (A, N) >= 0.
+
+    One row selection on the flattened values, cheaper than advanced indexing over two
+    dimensions.
+    """
+    rows = clouds.unsqueeze(-1) * values.shape[-2] + index
+    flat = values.reshape(-1, values.shape[-1]).index_select(0, rows.reshape(-1))
+    return flat.view(*index.shape, values.shape[-1])
 
 
 @dataclass(frozen=True)
@@ -399,7 +414,8 @@ def _icp_torch(
         source_normals = source_normals.to(accumulate)
 
     def pair(clouds: Tensor, transform: Tensor, typical_distance: Tensor | None = None) -> _Pairing:
-        moved = _transform_points(transform.to(source.dtype), source[clouds])
+        points = source if clouds.numel() == batch else source.index_select(0, clouds)
+        moved = _transform_points(transform.to(source.dtype), points)
         distance, index = search.query(moved, problem.max_distance, clouds, typical_distance)
         kept = (index >= 0) & source_valid[clouds]
         pairs = kept.sum(-1)
@@ -411,12 +427,12 @@ def _icp_torch(
     def update(clouds: Tensor, rotation: Tensor, pairing: _Pairing) -> Tensor:
         moved = pairing.moved.to(accumulate)
         rows, safe = clouds.unsqueeze(-1), pairing.index.clamp(min=0)
-        matched = target[rows, safe].to(accumulate)
+        matched = _gather_points(target, clouds, safe).to(accumulate)
         weights = pairing.kept.to(accumulate)
         if method == "point_to_point":
             return _kabsch_update(moved, matched, weights)
         if method == "point_to_plane":
-            normals = target_normals[rows, safe].to(accumulate)
+            normals = _gather_points(target_normals, clouds, safe).to(accumulate)
             return _point_to_plane_update(moved, matched, normals, weights)
         rotated = source_normals[clouds] @ rotation.transpose(-1, -2)
         return _plane_to_plane_update(
