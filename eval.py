@@ -1,6 +1,7 @@
 """Evaluate a trained posenet model, or score a predictions file, by the benchmarks' numbers.
 
-    python eval.py ckpt_path=outputs/coords/<run>/checkpoints/last.ckpt [refine=icp|none] [grasp=true]
+    python eval.py ckpt_path=outputs/coords/<run>/checkpoints/last.ckpt [refine=icp|none]
+    python eval.py ckpt_path=... grasp=true                       # grasp success under the poses
     python eval.py ckpt_path=... fitting=pnp refine=none          # DenseCoords from RGB only
     python eval.py predictions=results.csv data.root=data/instance  # BOP CSV, instance level
     python eval.py predictions=results.json data.root=data/nocs     # NOCS JSON, category level
@@ -29,7 +30,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -71,7 +71,8 @@ def find_run_config(ckpt_path: Path, run_config: str | None) -> Path:
         if (directory / CONFIG_FILE).is_file():
             return directory / CONFIG_FILE
     raise ValueError(
-        f"run_config: no {CONFIG_FILE} next to the checkpoint {ckpt_path} or in {ckpt_path.parent.parent}; "
+        f"run_config: no {CONFIG_FILE} next to the checkpoint {ckpt_path} or in "
+        f"{ckpt_path.parent.parent}; "
         f"name the run's configuration with run_config=<path>"
     )
 
@@ -96,7 +97,18 @@ def _checkpoint_globals() -> list[Any]:
     from omegaconf.base import ContainerMetadata, Metadata
     from omegaconf.nodes import AnyNode
 
-    return [DictConfig, ListConfig, ContainerMetadata, Metadata, AnyNode, typing.Any, dict, list, int, collections.defaultdict]
+    return [
+        DictConfig,
+        ListConfig,
+        ContainerMetadata,
+        Metadata,
+        AnyNode,
+        typing.Any,
+        dict,
+        list,
+        int,
+        collections.defaultdict,
+    ]
 
 
 def load_model(run: DictConfig, ckpt_path: Path, device):
@@ -123,10 +135,12 @@ def load_model(run: DictConfig, ckpt_path: Path, device):
 
 def _run_source(run: DictConfig, split: str) -> Mapping[str, Any]:
     sources = OmegaConf.select(run, "data.sources") or {}
-    for name, source in sources.items():
+    for source in sources.values():
         if (source.get("splits") or {}).get(split, split) is not None:
             return source
-    raise ValueError(f"data.root: the run has no data source with a {split!r} split; give data.root=<dataset>")
+    raise ValueError(
+        f"data.root: the run has no data source with a {split!r} split; give data.root=<dataset>"
+    )
 
 
 def _object_ids(run: DictConfig, fallback: Mapping[int, Any]) -> list[int]:
@@ -137,7 +151,10 @@ def _object_ids(run: DictConfig, fallback: Mapping[int, Any]) -> list[int]:
     for source in (OmegaConf.select(run, "data.sources") or {}).values():
         root = Path(str(source["root"]))
         if not root.is_dir():
-            log.warning("the run's source %s is gone; object classes follow the evaluated dataset's models", root)
+            log.warning(
+                "the run's source %s is gone; object classes follow the evaluated dataset's models",
+                root,
+            )
             return sorted(int(i) for i in fallback)
         ids |= {int(i) for i in SceneDataset(root).models}
     return sorted(ids)
@@ -160,7 +177,11 @@ def _estimator(cfg: DictConfig, model, models: Mapping[int, Any]):
     from posenet.inference import PoseEstimator, model_kind
 
     kind = model_kind(model)
-    refine = cfg.refine if cfg.refine is not None else ("icp" if kind == "coords" and cfg.fitting == "umeyama" else "none")
+    refine = (
+        cfg.refine
+        if cfg.refine is not None
+        else ("icp" if kind == "coords" and cfg.fitting == "umeyama" else "none")
+    )
     options = OmegaConf.to_container(cfg.estimator, resolve=True)
     options["icp_distances"] = tuple(options["icp_distances"])
     return PoseEstimator(model, fitting=cfg.fitting, refine=refine, models=models, **options)
@@ -171,12 +192,20 @@ def _object_estimate(image, crop: Mapping[str, Any], estimate, level: str, secon
 
     key = int(crop["class_index"]) + 1 if level == "category" else int(crop["obj_id"])
     return ObjectEstimate(
-        image_id=image.image_id, key=key, score=estimate.score, R=estimate.R, t=estimate.t, size=estimate.size,
-        success=estimate.success, time=seconds,
+        image_id=image.image_id,
+        key=key,
+        score=estimate.score,
+        R=estimate.R,
+        t=estimate.t,
+        size=estimate.size,
+        success=estimate.success,
+        time=seconds,
     )
 
 
-def run_inference(cfg: DictConfig, run: DictConfig, model, scenes, count: int, keep_rgb: Sequence[int]):
+def run_inference(
+    cfg: DictConfig, run: DictConfig, model, scenes, count: int, keep_rgb: Sequence[int]
+):
     """Estimate every visible object of the first ``count`` scenes.
 
     Returns:
@@ -194,14 +223,26 @@ def run_inference(cfg: DictConfig, run: DictConfig, model, scenes, count: int, k
     crop = OmegaConf.to_container(run.data.crop, resolve=True)
     classes = str(run.data.classes)
     object_ids = _object_ids(run, scenes.models) if classes == "object" else None
-    min_box = cfg.data.min_box_size if cfg.data.min_box_size is not None else crop.get("min_box_size", 8.0)
+    min_box = (
+        cfg.data.min_box_size
+        if cfg.data.min_box_size is not None
+        else crop.get("min_box_size", 8.0)
+    )
 
     def image_crops(item: Mapping[str, Any], image) -> list[dict[str, Any]]:
         crops = ObjectCropDataset(
-            _OneScene(item, scenes.models), crop_size=crop["crop_size"], label_stride=crop["label_stride"],
-            padding=crop.get("padding", 1.5), scale_jitter=0.0, shift_jitter=0.0, classes=classes,
-            object_ids=object_ids, min_visible_fraction=cfg.data.min_visible_fraction, min_box_size=min_box,
-            model_points=1, labels=False,
+            _OneScene(item, scenes.models),
+            crop_size=crop["crop_size"],
+            label_stride=crop["label_stride"],
+            padding=crop.get("padding", 1.5),
+            scale_jitter=0.0,
+            shift_jitter=0.0,
+            classes=classes,
+            object_ids=object_ids,
+            min_visible_fraction=cfg.data.min_visible_fraction,
+            min_box_size=min_box,
+            model_points=1,
+            labels=False,
         )
         targets = {target.instance_id for target in image.targets}
         items = (crops[k] for k in range(len(crops)))
@@ -220,25 +261,38 @@ def run_inference(cfg: DictConfig, run: DictConfig, model, scenes, count: int, k
             continue
         batch = collate_crops(items)
         if not warm:
-            # One untimed pass: lazy initialisation (imports, allocator, kernels) is not an image's cost.
+            # One untimed pass: lazy initialisation (imports, allocator, kernels) is no image's
+            # cost.
             estimator.estimate(batch, depth=item["depth"], seed=int(cfg.seed) + index)
             warm = True
         results = estimator.estimate(batch, depth=item["depth"], seed=int(cfg.seed) + index)
         seconds = sum(result.timings.total for result in results)
         for crop_item, result in zip(items, results):
             estimates.append(_object_estimate(image, crop_item, result, level, seconds))
-            records.append({
-                "image_id": image.image_id, "instance_id": int(crop_item["instance_id"]),
-                "obj_id": int(crop_item["obj_id"]), "success": result.success,
-                "failure_reason": result.failure_reason, "score": result.score, "inlier_ratio": result.inlier_ratio,
-                "refined": result.refined, "refinement_note": result.refinement_note,
-                "scale": result.scale, "R": result.R.tolist(), "t": result.t.tolist(), "size": result.size.tolist(),
-                "timings_ms": {k: 1000.0 * v for k, v in result.timings.to_dict().items()},
-            })
+            records.append(
+                {
+                    "image_id": image.image_id,
+                    "instance_id": int(crop_item["instance_id"]),
+                    "obj_id": int(crop_item["obj_id"]),
+                    "success": result.success,
+                    "failure_reason": result.failure_reason,
+                    "score": result.score,
+                    "inlier_ratio": result.inlier_ratio,
+                    "refined": result.refined,
+                    "refinement_note": result.refinement_note,
+                    "scale": result.scale,
+                    "R": result.R.tolist(),
+                    "t": result.t.tolist(),
+                    "size": result.size.tolist(),
+                    "timings_ms": {k: 1000.0 * v for k, v in result.timings.to_dict().items()},
+                }
+            )
     return images, estimates, records, rgb, estimator
 
 
-def _timing(records: Sequence[Mapping[str, Any]], images: Sequence[Any], device: str) -> dict[str, Any]:
+def _timing(
+    records: Sequence[Mapping[str, Any]], images: Sequence[Any], device: str
+) -> dict[str, Any]:
     from posenet.inference.estimate import STAGES
 
     per_image = {image.image_id: dict.fromkeys((*STAGES, "total"), 0.0) for image in images}
@@ -249,7 +303,9 @@ def _timing(records: Sequence[Mapping[str, Any]], images: Sequence[Any], device:
     return {
         "images": len(images),
         "device": device,
-        "ms_per_image": {stage: float(np.mean([v[stage] for v in per_image.values()])) for stage in stages},
+        "ms_per_image": {
+            stage: float(np.mean([v[stage] for v in per_image.values()])) for stage in stages
+        },
         "per_image_ms": per_image,
     }
 
@@ -265,15 +321,19 @@ def _bop_estimates(path: Path, images, models: Mapping[int, Any], split: str):
         image = by_ids.get((row.scene_id, row.im_id))
         if image is None:
             raise ValueError(
-                f"predictions: {path}:{number} names scene_id {row.scene_id}, im_id {row.im_id}, which is not an "
+                f"predictions: {path}:{number} names scene_id {row.scene_id}, im_id {row.im_id}, "
+                "which is not an "
                 f"evaluated image of the {split!r} split ({len(images)} images)"
             )
         if row.obj_id not in models:
             raise ValueError(
-                f"predictions: {path}:{number} names obj_id {row.obj_id}, which is not in the dataset's models "
+                f"predictions: {path}:{number} names obj_id {row.obj_id}, which is not in the "
+                "dataset's models "
                 f"{sorted(models)}"
             )
-        estimates.append(ObjectEstimate(image.image_id, row.obj_id, row.score, row.R, row.t, time=row.time))
+        estimates.append(
+            ObjectEstimate(image.image_id, row.obj_id, row.score, row.R, row.t, time=row.time)
+        )
     return estimates
 
 
@@ -286,7 +346,8 @@ def _nocs_estimates(path: Path, images, split: str):
     unknown = sorted(set(predictions) - known)
     if unknown:
         raise ValueError(
-            f"predictions: {path} has image ids that are not evaluated images of the {split!r} split, "
+            f"predictions: {path} has image ids that are not evaluated images of the {split!r} "
+            "split, "
             f"for example {unknown[:5]}"
         )
     return [
@@ -307,8 +368,13 @@ def _write_predictions(out: Path, level: str, images, estimates) -> Path:
     by_id = {image.image_id: image for image in images}
     rows = [
         BopResult(
-            scene_id=by_id[e.image_id].scene_id, im_id=by_id[e.image_id].im_id, obj_id=e.key, score=e.score,
-            R=e.R, t=e.t, time=e.time,
+            scene_id=by_id[e.image_id].scene_id,
+            im_id=by_id[e.image_id].im_id,
+            obj_id=e.key,
+            score=e.score,
+            R=e.R,
+            t=e.t,
+            time=e.time,
         )
         for e in estimates
         if e.success
@@ -326,8 +392,16 @@ def _score(level: str, images, estimates, models):
 
 
 def _target_errors(level: str, evaluation) -> dict[str, np.ndarray]:
-    add_s = evaluation.add_s_error if level == "instance" else np.full(evaluation.rotation_error.shape, np.inf)
-    return {"rotation": evaluation.rotation_error, "translation": evaluation.translation_error, "add_s": add_s}
+    add_s = (
+        evaluation.add_s_error
+        if level == "instance"
+        else np.full(evaluation.rotation_error.shape, np.inf)
+    )
+    return {
+        "rotation": evaluation.rotation_error,
+        "translation": evaluation.translation_error,
+        "add_s": add_s,
+    }
 
 
 def _canonical_shapes(models: Mapping[int, Any]):
@@ -340,7 +414,16 @@ def _canonical_shapes(models: Mapping[int, Any]):
     return shapes
 
 
-def _grasps(cfg: DictConfig, level: str, root: Path, images, estimates, evaluation, models, draw: Sequence[str]):
+def _grasps(
+    cfg: DictConfig,
+    level: str,
+    root: Path,
+    images,
+    estimates,
+    evaluation,
+    models,
+    draw: Sequence[str],
+):
     from posenet.inference.grasp_planning import GRASPS_FOLDER, GraspLibrary
     from posenet.reports.evaluation_scoring import associate
     from posenet.reports.grasp_scoring import score_grasps
@@ -348,26 +431,47 @@ def _grasps(cfg: DictConfig, level: str, root: Path, images, estimates, evaluati
     options = cfg.grasping
     directory = Path(options.library) if options.library else root / "models" / GRASPS_FOLDER
     library = GraspLibrary(
-        directory, count=int(options.count), seed=int(options.seed), mode=options.mode, gripper=options.gripper,
+        directory,
+        count=int(options.count),
+        seed=int(options.seed),
+        mode=options.mode,
+        gripper=options.gripper,
         collision=options.collision,
     )
     if options.category_shape not in ("instance", "canonical"):
-        raise ValueError(f"grasping.category_shape: expected instance or canonical, got {options.category_shape!r}")
-    shape_for = None
-    if level == "category" and options.category_shape == "canonical":
-        shapes = _canonical_shapes(models)
+        raise ValueError(
+            "grasping.category_shape: expected instance or canonical, got "
+            f"{options.category_shape!r}"
+        )
+    shapes = (
+        _canonical_shapes(models)
+        if level == "category" and options.category_shape == "canonical"
+        else {}
+    )
 
-        def shape_for(target):
-            return shapes.get(models[target.obj_id].category, models[target.obj_id])
+    def shape_for(target):
+        return shapes.get(models[target.obj_id].category, models[target.obj_id])
+
     matches, _ = associate(images, estimates, level)
     return score_grasps(
-        images, estimates, matches, _target_errors(level, evaluation), models, library, level=level,
-        top_k=int(options.top_k), collision=options.collision, shape_for=shape_for, draw_images=draw,
+        images,
+        estimates,
+        matches,
+        _target_errors(level, evaluation),
+        models,
+        library,
+        level=level,
+        top_k=int(options.top_k),
+        collision=options.collision,
+        shape_for=shape_for,
+        draw_images=draw,
         draw_mu=float(options.draw_mu),
     )
 
 
-def _qualitative(cfg, level, images, estimates, rgb: Mapping[int, np.ndarray], models, grasps) -> dict[str, np.ndarray]:
+def _qualitative(
+    cfg, level, images, estimates, rgb: Mapping[int, np.ndarray], models, grasps
+) -> dict[str, np.ndarray]:
     from posenet.grasp.drawing import draw_grasps
     from posenet.reports.evaluation_report import draw_boxes, qualitative_boxes
 
@@ -378,7 +482,9 @@ def _qualitative(cfg, level, images, estimates, rgb: Mapping[int, np.ndarray], m
     for image in images:
         if image.index not in rgb:
             continue
-        gt_poses, gt_sizes, est_poses, est_sizes = qualitative_boxes(image, by_image.get(image.image_id, []), level, models)
+        gt_poses, gt_sizes, est_poses, est_sizes = qualitative_boxes(
+            image, by_image.get(image.image_id, []), level, models
+        )
         picture = draw_boxes(rgb[image.index], image.K, gt_poses, gt_sizes, (40, 200, 40))
         picture = draw_boxes(picture, image.K, est_poses, est_sizes, (230, 40, 40), axes=True)
         if grasps is not None:
@@ -407,18 +513,28 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """
     import torch
 
-    from posenet.reports.evaluation_report import json_ready, qualitative_image_indices, write_evaluation_report
+    from posenet.reports.evaluation_report import (
+        json_ready,
+        qualitative_image_indices,
+        write_evaluation_report,
+    )
     from posenet.reports.evaluation_scoring import InstanceEvaluation, evaluation_image
     from posenet.reports.run_files import load_run_config, write_atomic
 
     if bool(cfg.ckpt_path) == bool(cfg.predictions):
-        raise ValueError("ckpt_path, predictions: expected exactly one of them (a checkpoint to evaluate, or a results file to score)")
+        raise ValueError(
+            "ckpt_path, predictions: expected exactly one of them (a checkpoint to evaluate, or a "
+            "results file to score)"
+        )
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     split = str(cfg.data.split)
-    settings: dict[str, Any] = {"split": split, "min_visible_fraction": float(cfg.data.min_visible_fraction)}
+    settings: dict[str, Any] = {
+        "split": split,
+        "min_visible_fraction": float(cfg.data.min_visible_fraction),
+    }
     timing = None
 
     if cfg.ckpt_path:
@@ -429,10 +545,16 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         run = load_run_config(run_config)
         device = _device(str(cfg.device))
         model = load_model(run, ckpt, device)
-        root = Path(str(cfg.data.root)) if cfg.data.root else Path(str(_run_source(run, split)["root"]))
+        root = (
+            Path(str(cfg.data.root))
+            if cfg.data.root
+            else Path(str(_run_source(run, split)["root"]))
+        )
         scenes, count = _scenes(root, split, cfg.data.limit)
         keep = qualitative_image_indices(int(cfg.num_qualitative), count)
-        images, estimates, records, rgb, estimator = run_inference(cfg, run, model, scenes, count, keep)
+        images, estimates, records, rgb, estimator = run_inference(
+            cfg, run, model, scenes, count, keep
+        )
         level = LEVELS[estimator.kind]
         source = f"checkpoint {ckpt}"
         settings.update(estimator.settings(), run_config=str(run_config), dataset=str(root))
@@ -445,7 +567,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         if not path.is_file():
             raise ValueError(f"predictions: no predictions file at {path}")
         if not cfg.data.root:
-            raise ValueError("data.root: scoring a predictions file needs the dataset it refers to (data.root=<dataset>)")
+            raise ValueError(
+                "data.root: scoring a predictions file needs the dataset it refers to "
+                "(data.root=<dataset>)"
+            )
         root = Path(str(cfg.data.root))
         scenes, count = _scenes(root, split, cfg.data.limit)
         keep = qualitative_image_indices(int(cfg.num_qualitative), count)
@@ -460,23 +585,36 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         elif path.suffix.lower() == ".json":
             level, estimates = "category", _nocs_estimates(path, images, split)
         else:
-            raise ValueError(f"predictions: expected a BOP .csv or a NOCS .json results file, got {path}")
+            raise ValueError(
+                f"predictions: expected a BOP .csv or a NOCS .json results file, got {path}"
+            )
         source = f"predictions {path}"
         settings["dataset"] = str(root)
         times = {e.image_id: e.time for e in estimates if e.time >= 0}
         if times:
-            timing = {"images": len(times), "device": "as reported in the file",
-                      "ms_per_image": {"total": 1000.0 * float(np.mean(list(times.values())))}}
+            timing = {
+                "images": len(times),
+                "device": "as reported in the file",
+                "ms_per_image": {"total": 1000.0 * float(np.mean(list(times.values())))},
+            }
 
     evaluation = _score(level, images, estimates, scenes.models)
     summary = evaluation.summary()
-    payload: dict[str, Any] = {"level": level, "source": source, "settings": settings, "summary": summary}
+    payload: dict[str, Any] = {
+        "level": level,
+        "source": source,
+        "settings": settings,
+        "summary": summary,
+    }
     if isinstance(evaluation, InstanceEvaluation):
         payload["per_object"] = evaluation.per_object()
     else:
         payload["per_class"] = evaluation.exact.per_class()
         payload["num_ground_truths"] = evaluation.exact.num_ground_truths
-        payload["nocs_map"] = {"exact": evaluation.exact.to_dict(), "legacy": evaluation.legacy.to_dict()}
+        payload["nocs_map"] = {
+            "exact": evaluation.exact.to_dict(),
+            "legacy": evaluation.legacy.to_dict(),
+        }
     if timing is not None:
         payload["timing"] = {k: v for k, v in timing.items() if k != "per_image_ms"}
 
@@ -486,7 +624,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         grasps = _grasps(cfg, level, root, images, estimates, evaluation, scenes.models, draw)
         payload["grasp"] = grasps.summary()
         if timing is not None and "per_image_ms" in timing:
-            planning = [timing["per_image_ms"][i]["total"] + 1000.0 * s for i, s in grasps.planning_seconds.items()]
+            planning = [
+                timing["per_image_ms"][i]["total"] + 1000.0 * s
+                for i, s in grasps.planning_seconds.items()
+            ]
             payload["grasp"]["planning_ms_per_image"] = float(np.mean(planning))
 
     pictures = _qualitative(cfg, level, images, estimates, rgb, scenes.models, grasps)
@@ -495,7 +636,12 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     print(f"evaluation files in {out.resolve()}:")
     for name in sorted(files):
         print(f"  {name}")
-    return {"metrics": json.loads(files["metrics.json"].read_text()), "files": files, "output_dir": out, "table": table}
+    return {
+        "metrics": json.loads(files["metrics.json"].read_text()),
+        "files": files,
+        "output_dir": out,
+        "table": table,
+    }
 
 
 @hydra.main(config_path="configs", config_name="eval", version_base="1.3")

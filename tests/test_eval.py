@@ -8,12 +8,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from training_setup import CONFIG_DIR, REPO_ROOT, compose_train_config
+
 from posenet.metrics.bop import BopResult, read_bop_results, write_bop_results
 from posenet.metrics.nocs_map import NocsPrediction, write_nocs_results
 
-EXPECTED_FILES = {"metrics.json", "metrics.md", "error_cdfs.png", "ap_vs_threshold.png", "precision_recall.png"}
+EXPECTED_FILES = {
+    "metrics.json",
+    "metrics.md",
+    "error_cdfs.png",
+    "ap_vs_threshold.png",
+    "precision_recall.png",
+}
 
 
 @pytest.fixture(scope="module")
@@ -41,24 +47,45 @@ def _images(root: Path):
 def _evaluate(eval_module, out: Path, overrides: list[str]):
     from hydra import compose, initialize_config_dir
 
-    fixed = [f"paths.root_dir={REPO_ROOT}", f"paths.output_dir={out}", "progress=false", "num_qualitative=1"]
+    fixed = [
+        f"paths.root_dir={REPO_ROOT}",
+        f"paths.output_dir={out}",
+        "progress=false",
+        "num_qualitative=1",
+    ]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("eval", overrides=[*overrides, *fixed])
     return eval_module.evaluate(cfg)
 
 
 def _ground_truth_csv(path: Path, images, drop: int = 0) -> Path:
-    rows = [BopResult(im.scene_id, im.im_id, t.obj_id, 1.0, t.R, t.t) for im in images for t in im.targets]
+    rows = [
+        BopResult(im.scene_id, im.im_id, t.obj_id, 1.0, t.R, t.t)
+        for im in images
+        for t in im.targets
+    ]
     return write_bop_results(path, rows[drop:])
 
 
-def test_ground_truth_as_bop_predictions_scores_one_on_every_recall(eval_module, datasets, tmp_path):
+def test_ground_truth_as_bop_predictions_scores_one_on_every_recall(
+    eval_module, datasets, tmp_path
+):
     images = _images(datasets["instance"])
     path = _ground_truth_csv(tmp_path / "gt.csv", images)
-    result = _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"])
+    result = _evaluate(
+        eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"]
+    )
     summary = result["metrics"]["summary"]
     assert summary["targets"] == sum(len(im.targets) for im in images) > 0
-    for name in ("add_s_0.1d", "add_s_auc", "5deg5cm", "10deg10cm", "ar_mssd", "ar_mspd", "ar_mssd_mspd"):
+    for name in (
+        "add_s_0.1d",
+        "add_s_auc",
+        "5deg5cm",
+        "10deg10cm",
+        "ar_mssd",
+        "ar_mspd",
+        "ar_mssd_mspd",
+    ):
         assert summary[name] == pytest.approx(1.0, abs=1e-12), name
     assert all(v["add_s_0.1d"] == 1.0 for v in result["metrics"]["per_object"].values())
     assert EXPECTED_FILES <= {p.name for p in (tmp_path / "out").iterdir()}
@@ -68,37 +95,66 @@ def test_ground_truth_as_bop_predictions_scores_one_on_every_recall(eval_module,
 def test_a_missing_estimate_lowers_recall(eval_module, datasets, tmp_path):
     images = _images(datasets["instance"])
     total = sum(len(im.targets) for im in images)
-    path = _ground_truth_csv(tmp_path / "gt.csv", images, drop=1)  # a failed fit is left out of BOP files
-    summary = _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"])[
-        "metrics"]["summary"]
+    path = _ground_truth_csv(
+        tmp_path / "gt.csv", images, drop=1
+    )  # a failed fit is left out of BOP files
+    summary = _evaluate(
+        eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"]
+    )["metrics"]["summary"]
     assert summary["estimated"] == total - 1
     assert summary["add_s_0.1d"] == pytest.approx((total - 1) / total)
     assert summary["ar_mssd"] == pytest.approx((total - 1) / total)
 
 
-def test_ground_truth_as_nocs_predictions_scores_one_on_every_ap_in_both_modes(eval_module, datasets, tmp_path):
+def test_ground_truth_as_nocs_predictions_scores_one_on_every_ap_in_both_modes(
+    eval_module, datasets, tmp_path
+):
     images = _images(datasets["nocs"])
-    predictions = {im.image_id: [NocsPrediction(t.class_id, 1.0, t.R, t.box_center, t.extents) for t in im.targets] for im in images}
+    predictions = {
+        im.image_id: [
+            NocsPrediction(t.class_id, 1.0, t.R, t.box_center, t.extents) for t in im.targets
+        ]
+        for im in images
+    }
     path = write_nocs_results(tmp_path / "gt.json", predictions=predictions)
-    result = _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"])
+    result = _evaluate(
+        eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"]
+    )
     summary = result["metrics"]["summary"]
     for mode in ("exact", "legacy"):
-        assert set(summary[mode]) == {"3D25", "3D50", "3D75", "5deg2cm", "5deg5cm", "10deg2cm", "10deg5cm", "10deg10cm"}
-        assert all(value == pytest.approx(1.0) for value in summary[mode].values()), (mode, summary[mode])
+        assert set(summary[mode]) == {
+            "3D25",
+            "3D50",
+            "3D75",
+            "5deg2cm",
+            "5deg5cm",
+            "10deg2cm",
+            "10deg5cm",
+            "10deg10cm",
+        }
+        assert all(value == pytest.approx(1.0) for value in summary[mode].values()), (
+            mode,
+            summary[mode],
+        )
     assert EXPECTED_FILES <= {p.name for p in (tmp_path / "out").iterdir()}
 
 
-def test_misses_and_failed_fits_lower_exact_nocs_ap_but_not_legacy_pose_ap(eval_module, datasets, tmp_path):
+def test_misses_and_failed_fits_lower_exact_nocs_ap_but_not_legacy_pose_ap(
+    eval_module, datasets, tmp_path
+):
     # REFERENCES defect 2 on the eval path: legacy pose AP ignores missed objects.
     images = _images(datasets["nocs"])
     predictions = {}
     for im in images:
-        kept = [NocsPrediction(t.class_id, 1.0, t.R, t.box_center, t.extents) for t in im.targets[::2]]
+        kept = [
+            NocsPrediction(t.class_id, 1.0, t.R, t.box_center, t.extents) for t in im.targets[::2]
+        ]
         failed = [NocsPrediction.failure(t.class_id, 0.5) for t in im.targets[1::2]]
         predictions[im.image_id] = kept + failed
     path = write_nocs_results(tmp_path / "half.json", predictions=predictions)
-    summary = _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"])[
-        "metrics"]["summary"]
+    summary = _evaluate(
+        eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"]
+    )["metrics"]["summary"]
     assert summary["exact"]["5deg5cm"] < 0.9
     assert summary["legacy"]["5deg5cm"] == pytest.approx(1.0)
 
@@ -106,29 +162,46 @@ def test_misses_and_failed_fits_lower_exact_nocs_ap_but_not_legacy_pose_ap(eval_
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda rows: rows + [BopResult(999, 0, rows[0].obj_id, 1.0, np.eye(3), np.ones(3))], "scene_id 999, im_id 0"),
+        (
+            lambda rows: rows + [BopResult(999, 0, rows[0].obj_id, 1.0, np.eye(3), np.ones(3))],
+            "scene_id 999, im_id 0",
+        ),
         (lambda rows: rows + [BopResult(0, 0, 99999, 1.0, np.eye(3), np.ones(3))], "obj_id 99999"),
     ],
 )
-def test_predictions_naming_what_the_dataset_lacks_are_refused(eval_module, datasets, tmp_path, edit, message):
+def test_predictions_naming_what_the_dataset_lacks_are_refused(
+    eval_module, datasets, tmp_path, edit, message
+):
     images = _images(datasets["instance"])
     rows = read_bop_results(_ground_truth_csv(tmp_path / "gt.csv", images))
     path = write_bop_results(tmp_path / "bad.csv", edit(rows))
     with pytest.raises(ValueError, match=f"predictions: .*bad.csv.*{message}"):
-        _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"])
+        _evaluate(
+            eval_module,
+            tmp_path / "out",
+            [f"predictions={path}", f"data.root={datasets['instance']}"],
+        )
 
 
 def test_nocs_predictions_for_unknown_images_are_refused(eval_module, datasets, tmp_path):
-    path = write_nocs_results(tmp_path / "bad.json", predictions={"424242": [NocsPrediction.failure(1, 0.1)]})
+    path = write_nocs_results(
+        tmp_path / "bad.json", predictions={"424242": [NocsPrediction.failure(1, 0.1)]}
+    )
     with pytest.raises(ValueError, match="predictions: .*bad.json.*'424242'"):
-        _evaluate(eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"])
+        _evaluate(
+            eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"]
+        )
 
 
 def test_missing_files_and_arguments_give_clear_errors(eval_module, datasets, tmp_path):
     with pytest.raises(ValueError, match="ckpt_path: no checkpoint at .*nothing.ckpt"):
         _evaluate(eval_module, tmp_path / "a", [f"ckpt_path={tmp_path / 'nothing.ckpt'}"])
     with pytest.raises(ValueError, match="predictions: no predictions file at .*nothing.csv"):
-        _evaluate(eval_module, tmp_path / "b", [f"predictions={tmp_path / 'nothing.csv'}", f"data.root={datasets['instance']}"])
+        _evaluate(
+            eval_module,
+            tmp_path / "b",
+            [f"predictions={tmp_path / 'nothing.csv'}", f"data.root={datasets['instance']}"],
+        )
     with pytest.raises(ValueError, match="expected exactly one of them"):
         _evaluate(eval_module, tmp_path / "c", [])
     empty = tmp_path / "empty.csv"
@@ -136,7 +209,11 @@ def test_missing_files_and_arguments_give_clear_errors(eval_module, datasets, tm
     with pytest.raises(ValueError, match="data.root: scoring a predictions file needs the dataset"):
         _evaluate(eval_module, tmp_path / "d", [f"predictions={empty}"])
     with pytest.raises(ValueError, match="root: .*missing_dataset.* is not an existing directory"):
-        _evaluate(eval_module, tmp_path / "e", [f"predictions={empty}", f"data.root={tmp_path / 'missing_dataset'}"])
+        _evaluate(
+            eval_module,
+            tmp_path / "e",
+            [f"predictions={empty}", f"data.root={tmp_path / 'missing_dataset'}"],
+        )
     stray = tmp_path / "stray.ckpt"
     stray.write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="run_config: no config.yaml next to the checkpoint"):
@@ -146,36 +223,61 @@ def test_missing_files_and_arguments_give_clear_errors(eval_module, datasets, tm
 @pytest.fixture(scope="module")
 def smoke_checkpoint(train_module, tiny_datasets, tmp_path_factory):
     """experiment=coords debug=smoke: a few steps on the session's tiny instance dataset."""
-    overrides = ["experiment=coords", "debug=smoke", f"data.sources.synthetic.root={tiny_datasets['instance']}",
-                 "test=false"]
-    result = train_module.train(compose_train_config(overrides, tmp_path_factory.mktemp("smoke_coords")))
+    overrides = [
+        "experiment=coords",
+        "debug=smoke",
+        f"data.sources.synthetic.root={tiny_datasets['instance']}",
+        "test=false",
+    ]
+    result = train_module.train(
+        compose_train_config(overrides, tmp_path_factory.mktemp("smoke_coords"))
+    )
     return Path(result["checkpoint"])
 
 
-def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(eval_module, smoke_checkpoint, datasets, tmp_path):
+def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(
+    eval_module, smoke_checkpoint, datasets, tmp_path
+):
     out = tmp_path / "eval"
     result = _evaluate(
-        eval_module, out,
-        [f"ckpt_path={smoke_checkpoint}", "grasp=true", "grasping.count=40", "grasping.top_k=3", "grasping.collision=fast",
-         "torch_threads=1", "estimator.ransac_iterations=32"],
+        eval_module,
+        out,
+        [
+            f"ckpt_path={smoke_checkpoint}",
+            "grasp=true",
+            "grasping.count=40",
+            "grasping.top_k=3",
+            "grasping.collision=fast",
+            "torch_threads=1",
+            "estimator.ransac_iterations=32",
+        ],
     )
     metrics = result["metrics"]
     names = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
-    assert EXPECTED_FILES | {"grasp_success_vs_error.png", "predictions.csv", "estimates.json"} <= names
+    assert (
+        EXPECTED_FILES | {"grasp_success_vs_error.png", "predictions.csv", "estimates.json"}
+        <= names
+    )
     assert any(name.startswith("qualitative/") for name in names)
     assert set(metrics["files"]) <= names
     assert metrics["level"] == "instance" and metrics["settings"]["refine"] == "icp"
     assert metrics["summary"]["targets"] > 0
     assert set(metrics["timing"]["ms_per_image"]) == {"network", "fitting", "refinement", "total"}
     grasp = metrics["grasp"]
-    assert grasp["mu"] == pytest.approx([0.2, 0.4, 0.6, 0.8, 1.0, 1.2]) and grasp["planning_ms_per_image"] > 0
+    assert (
+        grasp["mu"] == pytest.approx([0.2, 0.4, 0.6, 0.8, 1.0, 1.2])
+        and grasp["planning_ms_per_image"] > 0
+    )
     records = json.loads((out / "estimates.json").read_text())
     assert records and all(r["success"] or r["failure_reason"] for r in records)
     # The written results file is scored the same way in predictions mode.
     assert len(read_bop_results(out / "predictions.csv")) == sum(r["success"] for r in records)
     root = Path(metrics["settings"]["dataset"])
     assert root == datasets["instance"]
-    again = _evaluate(eval_module, tmp_path / "again", [f"predictions={out / 'predictions.csv'}", f"data.root={root}"])
+    again = _evaluate(
+        eval_module,
+        tmp_path / "again",
+        [f"predictions={out / 'predictions.csv'}", f"data.root={root}"],
+    )
     for name in ("add_s_0.1d", "5deg5cm", "ar_mssd", "ar_mspd"):
         assert again["metrics"]["summary"][name] == pytest.approx(metrics["summary"][name])
-

@@ -24,7 +24,9 @@ __all__ = ["crop_pixel_centers", "crop_mask_to_image", "crop_points"]
 def _check_box(box_center: np.ndarray, box_size: float, size: int) -> tuple[np.ndarray, float]:
     center = np.asarray(box_center, dtype=np.float64).reshape(-1)
     if center.shape != (2,) or not np.all(np.isfinite(center)):
-        raise ValueError(f"box_center: expected 2 finite pixel coordinates (u, v), got {box_center!r}")
+        raise ValueError(
+            f"box_center: expected 2 finite pixel coordinates (u, v), got {box_center!r}"
+        )
     side = float(box_size)
     if not (np.isfinite(side) and side > 0):
         raise ValueError(f"box_size: expected a positive side in pixels, got {box_size!r}")
@@ -103,7 +105,10 @@ def crop_mask_to_image(
     """
     crop_mask = np.asarray(crop_mask)
     if crop_mask.ndim != 2 or crop_mask.shape[0] != crop_mask.shape[1] or crop_mask.dtype != bool:
-        raise ValueError(f"crop_mask: expected a square (L, L) bool array, got {crop_mask.dtype} {crop_mask.shape}")
+        raise ValueError(
+            f"crop_mask: expected a square (L, L) bool array, got {crop_mask.dtype} "
+            f"{crop_mask.shape}"
+        )
     size = crop_mask.shape[0]
     center, side = _check_box(box_center, box_size, size)
     height, width = (int(v) for v in image_size)

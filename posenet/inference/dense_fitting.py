@@ -67,7 +67,9 @@ class DenseFit:
     inlier_ratio: Tensor
     inliers: Tensor
 
-    def estimates(self, timings: StageTimings | list[StageTimings] | None = None) -> list[PoseEstimate]:
+    def estimates(
+        self, timings: StageTimings | list[StageTimings] | None = None
+    ) -> list[PoseEstimate]:
         """One :class:`PoseEstimate` per object, scored by the inlier ratio.
 
         Args:
@@ -82,7 +84,11 @@ class DenseFit:
         for b in range(count):
             ratio = float(self.inlier_ratio[b])
             if not bool(self.success[b]):
-                out.append(PoseEstimate.failure(self.reasons[b] or "fit failed", timings[b], inlier_ratio=ratio))
+                out.append(
+                    PoseEstimate.failure(
+                        self.reasons[b] or "fit failed", timings[b], inlier_ratio=ratio
+                    )
+                )
                 continue
             out.append(
                 PoseEstimate(
@@ -102,16 +108,27 @@ class DenseFit:
 def _check_correspondences(src: Tensor, dst: Tensor, valid: Tensor | None, src_name: str) -> Tensor:
     for name, value in ((src_name, src), ("points", dst)):
         if not isinstance(value, Tensor) or not value.is_floating_point():
-            raise ValueError(f"{name}: expected a floating-point tensor, got {type(value).__name__}")
+            raise ValueError(
+                f"{name}: expected a floating-point tensor, got {type(value).__name__}"
+            )
         if value.dim() != 3 or value.shape[-1] != 3:
             raise ValueError(f"{name}: expected shape (B, N, 3), got {tuple(value.shape)}")
     if src.shape != dst.shape:
-        raise ValueError(f"{src_name}, points: expected the same shape, got {tuple(src.shape)} and {tuple(dst.shape)}")
+        raise ValueError(
+            f"{src_name}, points: expected the same shape, got {tuple(src.shape)} and "
+            f"{tuple(dst.shape)}"
+        )
     if valid is None:
         valid = torch.ones(src.shape[:-1], dtype=torch.bool, device=src.device)
     if not isinstance(valid, Tensor) or valid.dtype != torch.bool or valid.shape != src.shape[:-1]:
-        given = f"{valid.dtype} {tuple(valid.shape)}" if isinstance(valid, Tensor) else type(valid).__name__
-        raise ValueError(f"valid: expected a bool tensor of shape {tuple(src.shape[:-1])}, got {given}")
+        given = (
+            f"{valid.dtype} {tuple(valid.shape)}"
+            if isinstance(valid, Tensor)
+            else type(valid).__name__
+        )
+        raise ValueError(
+            f"valid: expected a bool tensor of shape {tuple(src.shape[:-1])}, got {given}"
+        )
     # Non-finite predictions or points are unusable correspondences, not errors of the caller.
     return valid & torch.isfinite(src).all(-1) & torch.isfinite(dst).all(-1)
 
@@ -125,7 +142,8 @@ def _reasons(result, counts: Tensor, min_inlier_ratio: float) -> list[str | None
             reasons.append(f"too few valid correspondences ({int(counts[b])} < {SAMPLE_SIZE})")
         elif float(result.inlier_ratio[b]) < min_inlier_ratio:
             reasons.append(
-                f"inlier ratio {float(result.inlier_ratio[b]):.3f} below min_inlier_ratio {min_inlier_ratio}"
+                f"inlier ratio {float(result.inlier_ratio[b]):.3f} below min_inlier_ratio "
+                f"{min_inlier_ratio}"
             )
         else:
             reasons.append("degenerate correspondences (coincident or collinear inliers)")
@@ -183,7 +201,10 @@ def nocs_box_size(
     if not 0.0 < percentile <= 100.0:
         raise ValueError(f"percentile: expected a value in (0, 100], got {percentile!r}")
     if nocs.dim() != 3 or nocs.shape[-1] != 3 or mask.shape != nocs.shape[:-1]:
-        raise ValueError(f"nocs, mask: expected shapes (B, N, 3) and (B, N), got {tuple(nocs.shape)} and {tuple(mask.shape)}")
+        raise ValueError(
+            f"nocs, mask: expected shapes (B, N, 3) and (B, N), got {tuple(nocs.shape)} and "
+            f"{tuple(mask.shape)}"
+        )
     deviation = (nocs.double() - 0.5).abs().masked_fill(~mask.unsqueeze(-1), math.nan)
     if mode == "legacy":
         extent = torch.where(mask.unsqueeze(-1), deviation, -math.inf).amax(1)
@@ -232,11 +253,22 @@ def fit_nocs_similarity(
         (0.3, True)
     """
     if box_size not in BOX_SIZE_MODES:
-        raise ValueError(f"box_size: unknown mode {box_size!r}; expected one of {list(BOX_SIZE_MODES)}")
+        raise ValueError(
+            f"box_size: unknown mode {box_size!r}; expected one of {list(BOX_SIZE_MODES)}"
+        )
     valid = _check_correspondences(nocs, points, valid, "nocs")
     counts = valid.sum(-1)
     result = _run_ransac(
-        nocs - 0.5, points, valid, True, None, threshold, max_iterations, min_inlier_ratio, legacy_ransac, seed
+        nocs - 0.5,
+        points,
+        valid,
+        True,
+        None,
+        threshold,
+        max_iterations,
+        min_inlier_ratio,
+        legacy_ransac,
+        seed,
     )
     measured = valid if box_size == "legacy" else result.inliers & valid
     size = nocs_box_size(nocs, measured, result.scale, box_size, percentile)
@@ -288,11 +320,21 @@ def fit_rigid(
     valid = _check_correspondences(object_points, points, valid, "object_points")
     extents = torch.as_tensor(extents, dtype=torch.float64, device=points.device)
     if extents.shape != (points.shape[0], 3):
-        raise ValueError(f"extents: expected shape ({points.shape[0]}, 3), got {tuple(extents.shape)}")
+        raise ValueError(
+            f"extents: expected shape ({points.shape[0]}, 3), got {tuple(extents.shape)}"
+        )
     counts = valid.sum(-1)
     result = _run_ransac(
-        object_points, points, valid, False, diameter, threshold, max_iterations, min_inlier_ratio,
-        legacy_ransac, seed,
+        object_points,
+        points,
+        valid,
+        False,
+        diameter,
+        threshold,
+        max_iterations,
+        min_inlier_ratio,
+        legacy_ransac,
+        seed,
     )
     reasons = _reasons(result, counts, min_inlier_ratio)
     return _masked_fit(result.scale, result.R, result.t, extents, result.success, reasons, result)
@@ -318,4 +360,3 @@ def flatten_crop_grid(x: Tensor) -> Tensor:
     if x.dim() != 4:
         raise ValueError(f"x: expected shape (B, C, L, L), got {tuple(x.shape)}")
     return x.flatten(2).transpose(1, 2)
-

@@ -47,7 +47,9 @@ class StageTimings:
         for name in STAGES:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a non-negative finite time in seconds, got {value!r}")
+                raise ValueError(
+                    f"{name}: expected a non-negative finite time in seconds, got {value!r}"
+                )
 
     @property
     def total(self) -> float:
@@ -107,12 +109,18 @@ class PoseEstimate:
             raise ValueError(f"size: expected shape (3,), got {size.shape}")
         if self.success:
             if self.failure_reason is not None:
-                raise ValueError(f"failure_reason: a successful estimate has none, got {self.failure_reason!r}")
+                raise ValueError(
+                    f"failure_reason: a successful estimate has none, got {self.failure_reason!r}"
+                )
             values = np.concatenate([R.reshape(-1), t, size, [self.scale]])
             if not np.all(np.isfinite(values)):
-                raise ValueError("R, t, scale, size: a successful estimate needs finite values, got NaN or inf")
+                raise ValueError(
+                    "R, t, scale, size: a successful estimate needs finite values, got NaN or inf"
+                )
             if not (self.scale > 0 and np.all(size > 0)):
-                raise ValueError(f"scale, size: expected positive values, got {self.scale} and {size.tolist()}")
+                raise ValueError(
+                    f"scale, size: expected positive values, got {self.scale} and {size.tolist()}"
+                )
         else:
             if not self.failure_reason:
                 raise ValueError("failure_reason: a failed estimate must say why it failed")
@@ -128,9 +136,16 @@ class PoseEstimate:
         object.__setattr__(self, "score", float(self.score))
 
     @classmethod
-    def failure(cls, reason: str, timings: StageTimings | None = None, inlier_ratio: float | None = None) -> PoseEstimate:
+    def failure(
+        cls, reason: str, timings: StageTimings | None = None, inlier_ratio: float | None = None
+    ) -> PoseEstimate:
         """A failed estimate with its reason."""
-        return cls(success=False, failure_reason=reason, timings=timings or StageTimings(), inlier_ratio=inlier_ratio)
+        return cls(
+            success=False,
+            failure_reason=reason,
+            timings=timings or StageTimings(),
+            inlier_ratio=inlier_ratio,
+        )
 
     @property
     def transform(self) -> np.ndarray:

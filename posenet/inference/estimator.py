@@ -36,8 +36,17 @@ from torch import Tensor
 
 from posenet.assets.model import ObjectModel
 from posenet.geometry.camera import depth_to_point_map
-from posenet.inference.crop_correspondences import crop_mask_to_image, crop_pixel_centers, crop_points
-from posenet.inference.dense_fitting import BOX_SIZE_MODES, fit_nocs_similarity, fit_rigid, flatten_crop_grid
+from posenet.inference.crop_correspondences import (
+    crop_mask_to_image,
+    crop_pixel_centers,
+    crop_points,
+)
+from posenet.inference.dense_fitting import (
+    BOX_SIZE_MODES,
+    fit_nocs_similarity,
+    fit_rigid,
+    flatten_crop_grid,
+)
 from posenet.inference.estimate import PoseEstimate, StageTimings
 from posenet.inference.pnp import PNP_METHODS, fit_pnp
 from posenet.inference.refinement import model_surface_samples, refine_with_icp
@@ -66,7 +75,8 @@ def model_kind(model: torch.nn.Module) -> str:
     if isinstance(model, DirectPose):
         return "direct"
     raise ValueError(
-        f"model: expected a posenet pose model (Nocs, DenseCoords or DirectPose), got {type(model).__name__}"
+        "model: expected a posenet pose model (Nocs, DenseCoords or DirectPose), got "
+        f"{type(model).__name__}"
     )
 
 
@@ -80,8 +90,9 @@ class PoseEstimator:
     """Poses of the objects of one image from a trained model (see the module docstring).
 
     Args:
-        model: a :class:`~posenet.models.nocs.Nocs`, :class:`~posenet.models.dense_coords.DenseCoords`
-            or :class:`~posenet.models.direct_pose.DirectPose` (put in eval mode here).
+        model: a :class:`~posenet.models.nocs.Nocs`,
+            :class:`~posenet.models.dense_coords.DenseCoords` or
+            :class:`~posenet.models.direct_pose.DirectPose` (put in eval mode here).
         fitting: ``"umeyama"`` (depth) or ``"pnp"`` (RGB only) for instance coordinates; NOCS
             always fits a similarity with depth, and a direct model needs no fit.
         refine: ``"icp"`` or ``"none"``; ICP needs an instance-level model with a predicted mask
@@ -146,13 +157,22 @@ class PoseEstimator:
                 raise ValueError(f"{name}: unknown value {value!r}; expected one of {list(valid)}")
         if refine == "icp":
             if self.kind != "coords":
-                why = "category-level NOCS has no instance model to register" if self.kind == "nocs" else (
-                    "a direct model predicts no mask to select the observed depth")
-                raise ValueError(f"refine: 'icp' refines DenseCoords estimates only; {why}; use refine=none")
+                why = (
+                    "category-level NOCS has no instance model to register"
+                    if self.kind == "nocs"
+                    else ("a direct model predicts no mask to select the observed depth")
+                )
+                raise ValueError(
+                    f"refine: 'icp' refines DenseCoords estimates only; {why}; use refine=none"
+                )
             if not models:
-                raise ValueError("models: refine='icp' needs the known object models (obj_id -> ObjectModel)")
+                raise ValueError(
+                    "models: refine='icp' needs the known object models (obj_id -> ObjectModel)"
+                )
         if self.kind == "nocs" and fitting == "pnp":
-            raise ValueError("fitting: NOCS fits a similarity to depth; 'pnp' applies to DenseCoords only")
+            raise ValueError(
+                "fitting: NOCS fits a similarity to depth; 'pnp' applies to DenseCoords only"
+            )
         self.model = model.eval()
         self.fitting = fitting
         self.refine = refine
@@ -160,7 +180,9 @@ class PoseEstimator:
         self.box_size = box_size
         self.box_percentile = float(box_percentile)
         hparams = getattr(model, "hparams", {})
-        self.mask_threshold = float(mask_threshold if mask_threshold is not None else hparams.get("mask_threshold", 0.5))
+        self.mask_threshold = float(
+            mask_threshold if mask_threshold is not None else hparams.get("mask_threshold", 0.5)
+        )
         self.ransac = {
             "threshold": float(ransac_threshold),
             "max_iterations": int(ransac_iterations),
@@ -183,15 +205,25 @@ class PoseEstimator:
         self.icp_model_points = int(icp_model_points)
         self.timer = timer
         # Sampled once here, so that no image is charged for a model's first appearance.
-        self._surfaces = {
-            int(obj_id): model_surface_samples(model.mesh, self.icp_model_points, seed=int(obj_id))
-            for obj_id, model in self.models.items()
-        } if refine == "icp" else {}
+        self._surfaces = (
+            {
+                int(obj_id): model_surface_samples(
+                    model.mesh, self.icp_model_points, seed=int(obj_id)
+                )
+                for obj_id, model in self.models.items()
+            }
+            if refine == "icp"
+            else {}
+        )
 
     @property
     def needs_depth(self) -> bool:
         """Whether :meth:`estimate` needs the image's depth."""
-        return self.kind == "nocs" or (self.kind == "coords" and self.fitting == "umeyama") or self.refine == "icp"
+        return (
+            self.kind == "nocs"
+            or (self.kind == "coords" and self.fitting == "umeyama")
+            or self.refine == "icp"
+        )
 
     @property
     def device(self) -> torch.device:
@@ -201,18 +233,25 @@ class PoseEstimator:
         """The estimator's options, for result files."""
         return {
             "model": self.kind,
-            "fitting": {"nocs": "umeyama_similarity", "coords": self.fitting, "direct": "none"}[self.kind],
+            "fitting": {"nocs": "umeyama_similarity", "coords": self.fitting, "direct": "none"}[
+                self.kind
+            ],
             "refine": self.refine,
             "box_size": self.box_size,
             "box_percentile": self.box_percentile,
             "mask_threshold": self.mask_threshold,
             "ransac": dict(self.ransac),
             "pnp": dict(self.pnp),
-            "icp": {**self.icp, "max_correspondence_distances": list(self.icp["max_correspondence_distances"])},
+            "icp": {
+                **self.icp,
+                "max_correspondence_distances": list(self.icp["max_correspondence_distances"]),
+            },
         }
 
     # ------------------------------------------------------------------ the pipeline
-    def estimate(self, crops: Mapping[str, Tensor], depth: np.ndarray | None = None, seed: int = 0) -> list[PoseEstimate]:
+    def estimate(
+        self, crops: Mapping[str, Tensor], depth: np.ndarray | None = None, seed: int = 0
+    ) -> list[PoseEstimate]:
         """Estimate the pose of every crop of one image.
 
         Args:
@@ -232,19 +271,27 @@ class PoseEstimator:
             required.append("obj_id")
         missing = [key for key in required if key not in crops]
         if missing:
-            raise ValueError(f"crops: missing keys {missing}; expected a batch of ObjectCropDataset items")
+            raise ValueError(
+                f"crops: missing keys {missing}; expected a batch of ObjectCropDataset items"
+            )
         count = int(crops["rgb"].shape[0])
         if count == 0:
             return []
         if self.needs_depth:
             if depth is None:
-                raise ValueError(f"depth: the {self.kind} model with fitting={self.fitting!r}, refine={self.refine!r} needs depth")
+                raise ValueError(
+                    f"depth: the {self.kind} model with fitting={self.fitting!r}, "
+                    f"refine={self.refine!r} needs depth"
+                )
             depth = np.asarray(depth, dtype=np.float32)
             if depth.ndim != 2:
                 raise ValueError(f"depth: expected shape (H, W), got {depth.shape}")
         K = crops["K"][0].double().cpu().numpy()
         device = self.device
-        batch = {key: value.to(device) if isinstance(value, Tensor) else value for key, value in crops.items()}
+        batch = {
+            key: value.to(device) if isinstance(value, Tensor) else value
+            for key, value in crops.items()
+        }
 
         start = self.timer()
         with torch.no_grad():
@@ -274,8 +321,12 @@ class PoseEstimator:
         return {"mask": torch.sigmoid(mask_logits) > self.mask_threshold, "normalized": normalized}
 
     def _fit(
-        self, batch: Mapping[str, Tensor], outputs: Mapping[str, Tensor], point_map: np.ndarray | None,
-        K: np.ndarray, seed: int,
+        self,
+        batch: Mapping[str, Tensor],
+        outputs: Mapping[str, Tensor],
+        point_map: np.ndarray | None,
+        K: np.ndarray,
+        seed: int,
     ) -> tuple[list[PoseEstimate], np.ndarray | None]:
         extents = batch["extents"].double().cpu()
         if self.kind == "direct":
@@ -283,9 +334,22 @@ class PoseEstimator:
             estimates = []
             for b in range(R.shape[0]):
                 if np.all(np.isfinite(R[b])) and np.all(np.isfinite(t[b])) and t[b, 2] > 0:
-                    estimates.append(PoseEstimate(R=R[b], t=t[b], scale=1.0, size=extents[b].numpy(), success=True, score=1.0))
+                    estimates.append(
+                        PoseEstimate(
+                            R=R[b],
+                            t=t[b],
+                            scale=1.0,
+                            size=extents[b].numpy(),
+                            success=True,
+                            score=1.0,
+                        )
+                    )
                 else:
-                    estimates.append(PoseEstimate.failure("the network predicted a non-finite pose or one behind the camera"))
+                    estimates.append(
+                        PoseEstimate.failure(
+                            "the network predicted a non-finite pose or one behind the camera"
+                        )
+                    )
             return estimates, None
 
         mask = outputs["mask"].cpu().numpy()  # (B, L, L)
@@ -302,20 +366,38 @@ class PoseEstimator:
             estimates = []
             for b in range(mask.shape[0]):
                 pixels = crop_pixel_centers(centers[b], sides[b], size).reshape(-1, 2)
-                fit = fit_pnp(source[b].numpy(), pixels, K, mask[b].reshape(-1), seed=seed + b, **self.pnp)
+                fit = fit_pnp(
+                    source[b].numpy(), pixels, K, mask[b].reshape(-1), seed=seed + b, **self.pnp
+                )
                 estimates.append(fit.estimate(extents[b].numpy()))
             return estimates, mask
 
-        points, depth_valid = zip(*(crop_points(point_map, centers[b], sides[b], size) for b in range(mask.shape[0])))
+        points, depth_valid = zip(
+            *(crop_points(point_map, centers[b], sides[b], size) for b in range(mask.shape[0]))
+        )
         points = torch.from_numpy(np.stack(points).reshape(mask.shape[0], -1, 3))
         valid = torch.from_numpy((np.stack(depth_valid) & mask).reshape(mask.shape[0], -1))
         if self.kind == "nocs":
             fit = fit_nocs_similarity(
-                source, points, valid, box_size=self.box_size, percentile=self.box_percentile, seed=seed, **self.ransac
+                source,
+                points,
+                valid,
+                box_size=self.box_size,
+                percentile=self.box_percentile,
+                seed=seed,
+                **self.ransac,
             )
         else:
             diameters = [self._diameter(batch, b) for b in range(mask.shape[0])]
-            fit = fit_rigid(source, points, valid, extents=extents, diameter=torch.tensor(diameters), seed=seed, **self.ransac)
+            fit = fit_rigid(
+                source,
+                points,
+                valid,
+                extents=extents,
+                diameter=torch.tensor(diameters),
+                seed=seed,
+                **self.ransac,
+            )
         return fit.estimates(), mask
 
     def _diameter(self, batch: Mapping[str, Tensor], b: int) -> float:
@@ -327,11 +409,18 @@ class PoseEstimator:
 
     def _surface(self, obj_id: int) -> tuple[np.ndarray, np.ndarray]:
         if obj_id not in self._surfaces:
-            raise ValueError(f"models: no model for obj_id {obj_id}; known obj_ids {sorted(self.models)}")
+            raise ValueError(
+                f"models: no model for obj_id {obj_id}; known obj_ids {sorted(self.models)}"
+            )
         return self._surfaces[obj_id]
 
     def _refine(
-        self, batch: Mapping[str, Tensor], estimates: list[PoseEstimate], masks: np.ndarray, point_map: np.ndarray, seed: int
+        self,
+        batch: Mapping[str, Tensor],
+        estimates: list[PoseEstimate],
+        masks: np.ndarray,
+        point_map: np.ndarray,
+        seed: int,
     ) -> list[PoseEstimate]:
         chosen = [b for b, estimate in enumerate(estimates) if estimate.success]
         if not chosen:
@@ -341,7 +430,9 @@ class PoseEstimator:
         image_size = point_map.shape[:2]
         observed, surfaces, normals = [], [], []
         for b in chosen:
-            in_mask = crop_mask_to_image(masks[b], centers[b], sides[b], image_size) & (point_map[..., 2] > 0)
+            in_mask = crop_mask_to_image(masks[b], centers[b], sides[b], image_size) & (
+                point_map[..., 2] > 0
+            )
             observed.append(point_map[in_mask].astype(np.float64))
             surface, surface_normals = self._surface(int(batch["obj_id"][b]))
             surfaces.append(surface)
@@ -354,12 +445,24 @@ class PoseEstimator:
             previous = estimates[b]
             if result.accepted[k]:
                 out[b] = PoseEstimate(
-                    R=result.R[k], t=result.t[k], scale=1.0, size=previous.size, success=True, score=previous.score,
-                    inlier_ratio=previous.inlier_ratio, refined=True,
+                    R=result.R[k],
+                    t=result.t[k],
+                    scale=1.0,
+                    size=previous.size,
+                    success=True,
+                    score=previous.score,
+                    inlier_ratio=previous.inlier_ratio,
+                    refined=True,
                 )
             else:
                 out[b] = PoseEstimate(
-                    R=previous.R, t=previous.t, scale=1.0, size=previous.size, success=True, score=previous.score,
-                    inlier_ratio=previous.inlier_ratio, refinement_note=result.notes[k],
+                    R=previous.R,
+                    t=previous.t,
+                    scale=1.0,
+                    size=previous.size,
+                    success=True,
+                    score=previous.score,
+                    inlier_ratio=previous.inlier_ratio,
+                    refinement_note=result.notes[k],
                 )
         return out

@@ -90,7 +90,9 @@ class GraspLibrary:
             entries = json.loads(index.read_text(encoding="utf-8"))["models"]
             return {str(name): str(entry["file"]) for name, entry in entries.items()}
         except (OSError, ValueError, KeyError, TypeError) as error:
-            raise ValueError(f"grasp annotations: cannot read the index {index}: {error}") from error
+            raise ValueError(
+                f"grasp annotations: cannot read the index {index}: {error}"
+            ) from error
 
     def cache_path(self, model: ObjectModel) -> Path:
         """Where the synthesized grasps of ``model`` are cached."""
@@ -112,13 +114,22 @@ class GraspLibrary:
             if path.is_file():
                 grasps = Grasps.load(path)
             else:
-                model_seed = int(np.random.SeedSequence([self.seed, int(model.obj_id)]).generate_state(1)[0])
+                model_seed = int(
+                    np.random.SeedSequence([self.seed, int(model.obj_id)]).generate_state(1)[0]
+                )
                 grasps = synthesize_grasps(
-                    model, self.count, mode=self.mode, gripper=self.gripper, seed=model_seed, collision=self.collision
+                    model,
+                    self.count,
+                    mode=self.mode,
+                    gripper=self.gripper,
+                    seed=model_seed,
+                    collision=self.collision,
                 )
                 grasps.save(path)
         if not grasps.labelled:
-            raise ValueError(f"grasps of {model.name!r}: expected labelled grasps, got unlabelled ones")
+            raise ValueError(
+                f"grasps of {model.name!r}: expected labelled grasps, got unlabelled ones"
+            )
         self._loaded[model.obj_id] = grasps
         return grasps
 
@@ -179,11 +190,15 @@ def plan_grasps(
     R = np.asarray(R, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.isfinite(scale)):
-        raise ValueError("R, t, scale: a failed estimate (NaN pose) has no pose to plan grasps with")
+        raise ValueError(
+            "R, t, scale: a failed estimate (NaN pose) has no pose to plan grasps with"
+        )
     if level == "instance":
         return grasps.transformed(pose_matrix(R, t)), np.ones(len(grasps), dtype=bool)
     if level == "category":
         if shape is None:
-            raise ValueError("shape: category-level planning needs the model the grasps were annotated on")
+            raise ValueError(
+                "shape: category-level planning needs the model the grasps were annotated on"
+            )
         return category_grasps_to_camera(grasps, shape, float(scale), R, t)
     raise ValueError(f"level: expected 'instance' or 'category', got {level!r}")

@@ -57,16 +57,30 @@ class PnpFit:
         """The :class:`PoseEstimate` of this fit, with the model's box size ``extents``."""
         timings = timings or StageTimings()
         if not self.success:
-            return PoseEstimate.failure(self.reason or "PnP failed", timings, inlier_ratio=self.inlier_ratio)
+            return PoseEstimate.failure(
+                self.reason or "PnP failed", timings, inlier_ratio=self.inlier_ratio
+            )
         return PoseEstimate(
-            R=self.R, t=self.t, scale=1.0, size=np.asarray(extents, dtype=np.float64), success=True,
-            score=self.inlier_ratio, inlier_ratio=self.inlier_ratio, timings=timings,
+            R=self.R,
+            t=self.t,
+            scale=1.0,
+            size=np.asarray(extents, dtype=np.float64),
+            success=True,
+            score=self.inlier_ratio,
+            inlier_ratio=self.inlier_ratio,
+            timings=timings,
         )
 
 
-def _failure(reason: str, count: int, ratio: float = 0.0, inliers: np.ndarray | None = None) -> PnpFit:
+def _failure(
+    reason: str, count: int, ratio: float = 0.0, inliers: np.ndarray | None = None
+) -> PnpFit:
     return PnpFit(
-        R=np.full((3, 3), np.nan), t=np.full(3, np.nan), success=False, reason=reason, inlier_ratio=ratio,
+        R=np.full((3, 3), np.nan),
+        t=np.full(3, np.nan),
+        success=False,
+        reason=reason,
+        inlier_ratio=ratio,
         inliers=np.zeros(count, dtype=bool) if inliers is None else inliers,
     )
 
@@ -107,7 +121,9 @@ def fit_pnp(
         ValueError: wrong shapes, an unknown method, bad options or intrinsics.
     """
     if method not in PNP_METHODS:
-        raise ValueError(f"method: unknown PnP method {method!r}; expected one of {list(PNP_METHODS)}")
+        raise ValueError(
+            f"method: unknown PnP method {method!r}; expected one of {list(PNP_METHODS)}"
+        )
     object_points = np.asarray(object_points, dtype=np.float64)
     image_points = np.asarray(image_points, dtype=np.float64)
     if object_points.ndim != 2 or object_points.shape[1] != 3:
@@ -117,15 +133,25 @@ def fit_pnp(
         raise ValueError(f"image_points: expected shape ({count}, 2), got {image_points.shape}")
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise ValueError(f"K: expected finite (3, 3) intrinsics with positive focal lengths, got {K.tolist()}")
+        raise ValueError(
+            f"K: expected finite (3, 3) intrinsics with positive focal lengths, got {K.tolist()}"
+        )
     valid = np.ones(count, dtype=bool) if valid is None else np.asarray(valid)
     if valid.shape != (count,) or valid.dtype != bool:
-        raise ValueError(f"valid: expected a bool array of shape ({count},), got {valid.dtype} {valid.shape}")
+        raise ValueError(
+            f"valid: expected a bool array of shape ({count},), got {valid.dtype} {valid.shape}"
+        )
     if not (math.isfinite(reprojection_error) and reprojection_error > 0):
-        raise ValueError(f"reprojection_error: expected a positive number of pixels, got {reprojection_error!r}")
+        raise ValueError(
+            f"reprojection_error: expected a positive number of pixels, got {reprojection_error!r}"
+        )
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence: expected a value in (0, 1), got {confidence!r}")
-    if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
+    if (
+        isinstance(max_iterations, bool)
+        or not isinstance(max_iterations, int)
+        or max_iterations < 1
+    ):
         raise ValueError(f"max_iterations: expected a positive integer, got {max_iterations!r}")
     if not 0.0 <= min_inlier_ratio <= 1.0:
         raise ValueError(f"min_inlier_ratio: expected a value in [0, 1], got {min_inlier_ratio!r}")
@@ -138,8 +164,14 @@ def fit_pnp(
     cv2.setRNGSeed(int(seed))
     try:
         found, rvec, tvec, inlier_index = cv2.solvePnPRansac(
-            obj, img, K, None, iterationsCount=max_iterations, reprojectionError=float(reprojection_error),
-            confidence=float(confidence), flags=PNP_METHODS[method],
+            obj,
+            img,
+            K,
+            None,
+            iterationsCount=max_iterations,
+            reprojectionError=float(reprojection_error),
+            confidence=float(confidence),
+            flags=PNP_METHODS[method],
         )
     except cv2.error as error:
         return _failure(f"cv2.solvePnPRansac failed: {error.msg}", count)
@@ -150,7 +182,12 @@ def fit_pnp(
     inliers[index[inlier_index]] = True
     ratio = inlier_index.size / index.size
     if ratio < min_inlier_ratio or inlier_index.size < 4:
-        return _failure(f"inlier ratio {ratio:.3f} below min_inlier_ratio {min_inlier_ratio}", count, ratio, inliers)
+        return _failure(
+            f"inlier ratio {ratio:.3f} below min_inlier_ratio {min_inlier_ratio}",
+            count,
+            ratio,
+            inliers,
+        )
     if refine:
         rvec, tvec = cv2.solvePnPRefineLM(obj[inlier_index], img[inlier_index], K, None, rvec, tvec)
     R, _ = cv2.Rodrigues(rvec)
@@ -158,5 +195,7 @@ def fit_pnp(
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
         return _failure("PnP returned a non-finite pose", count, ratio, inliers)
     if t[2] <= 0:
-        return _failure(f"PnP put the object behind the camera (t_z = {t[2]:.3g} m)", count, ratio, inliers)
+        return _failure(
+            f"PnP put the object behind the camera (t_z = {t[2]:.3g} m)", count, ratio, inliers
+        )
     return PnpFit(R=R, t=t, success=True, reason=None, inlier_ratio=float(ratio), inliers=inliers)

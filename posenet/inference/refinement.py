@@ -58,7 +58,9 @@ class IcpRefinement:
     notes: tuple[str | None, ...]
 
 
-def model_surface_samples(mesh: trimesh.Trimesh, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def model_surface_samples(
+    mesh: trimesh.Trimesh, count: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Points sampled uniformly on a mesh's surface and the normals of their faces.
 
     Args:
@@ -135,16 +137,22 @@ def refine_with_icp(
         ValueError: wrong shapes, NaN values, unknown method or bad options.
     """
     if method not in ICP_METHODS:
-        raise ValueError(f"method: unknown ICP method {method!r}; expected one of {list(ICP_METHODS)}")
+        raise ValueError(
+            f"method: unknown ICP method {method!r}; expected one of {list(ICP_METHODS)}"
+        )
     R = np.asarray(R, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)
     if R.ndim != 3 or R.shape[1:] != (3, 3) or t.shape != (R.shape[0], 3):
         raise ValueError(f"R, t: expected shapes (B, 3, 3) and (B, 3), got {R.shape} and {t.shape}")
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
-        raise ValueError("R, t: expected finite initial poses (refine successful fits only), got NaN or inf")
+        raise ValueError(
+            "R, t: expected finite initial poses (refine successful fits only), got NaN or inf"
+        )
     schedule = [float(d) for d in max_correspondence_distances]
     if not schedule or not all(math.isfinite(d) and d > 0 for d in schedule):
-        raise ValueError(f"max_correspondence_distances: expected positive distances in metres, got {schedule}")
+        raise ValueError(
+            f"max_correspondence_distances: expected positive distances in metres, got {schedule}"
+        )
     if not 0.0 <= min_fitness <= 1.0:
         raise ValueError(f"min_fitness: expected a value in [0, 1], got {min_fitness!r}")
     if isinstance(max_points, bool) or int(max_points) != max_points or max_points < _MIN_OBSERVED:
@@ -155,7 +163,10 @@ def refine_with_icp(
     model_normals = _check_batch("model_normals", model_normals, count)
     for i, (points, normals) in enumerate(zip(model_points, model_normals)):
         if points.shape != normals.shape:
-            raise ValueError(f"model_normals[{i}]: expected the shape of model_points[{i}] {points.shape}, got {normals.shape}")
+            raise ValueError(
+                f"model_normals[{i}]: expected the shape of model_points[{i}] {points.shape}, got "
+                f"{normals.shape}"
+            )
 
     refined_R, refined_t = R.copy(), t.copy()
     accepted = np.zeros(count, dtype=bool)
@@ -166,7 +177,10 @@ def refine_with_icp(
     run = []
     for b in range(count):
         if observed[b].shape[0] < _MIN_OBSERVED:
-            notes[b] = f"too few observed depth points in the mask ({observed[b].shape[0]} < {_MIN_OBSERVED})"
+            notes[b] = (
+                f"too few observed depth points in the mask ({observed[b].shape[0]} < "
+                f"{_MIN_OBSERVED})"
+            )
         else:
             run.append(b)
     if run:
@@ -181,8 +195,13 @@ def refine_with_icp(
         normals = [torch.from_numpy(model_normals[b]) for b in run]
         for distance in schedule:
             result = icp(
-                sources, targets, init=transform, method=method, max_iterations=max_iterations,
-                max_correspondence_distance=distance, target_normals=normals,
+                sources,
+                targets,
+                init=transform,
+                method=method,
+                max_iterations=max_iterations,
+                max_correspondence_distance=distance,
+                target_normals=normals,
             )
             transform = result.transform
         final = np.linalg.inv(transform.numpy())
@@ -190,8 +209,13 @@ def refine_with_icp(
             fitness[b] = float(result.fitness[k])
             rmse[b] = float(result.rmse[k])
             if fitness[b] < min_fitness:
-                notes[b] = f"ICP fitness {fitness[b]:.3f} below min_fitness {min_fitness}; kept the unrefined pose"
+                notes[b] = (
+                    f"ICP fitness {fitness[b]:.3f} below min_fitness {min_fitness}; kept the "
+                    "unrefined pose"
+                )
                 continue
             refined_R[b], refined_t[b] = final[k, :3, :3], final[k, :3, 3]
             accepted[b] = True
-    return IcpRefinement(R=refined_R, t=refined_t, accepted=accepted, fitness=fitness, rmse=rmse, notes=tuple(notes))
+    return IcpRefinement(
+        R=refined_R, t=refined_t, accepted=accepted, fitness=fitness, rmse=rmse, notes=tuple(notes)
+    )

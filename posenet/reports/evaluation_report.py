@@ -35,7 +35,12 @@ import numpy as np
 from posenet.geometry.boxes import box_corners
 from posenet.geometry.camera import project_points
 from posenet.metrics.bop import MSPD_THRESHOLDS, MSSD_THRESHOLDS
-from posenet.reports.evaluation_scoring import CategoryEvaluation, EvaluationImage, InstanceEvaluation, ObjectEstimate
+from posenet.reports.evaluation_scoring import (
+    CategoryEvaluation,
+    EvaluationImage,
+    InstanceEvaluation,
+    ObjectEstimate,
+)
 from posenet.reports.grasp_scoring import GraspEvaluation
 from posenet.reports.run_files import write_atomic
 
@@ -100,7 +105,12 @@ def _timing_lines(timing: Mapping[str, Any] | None) -> list[str]:
     if not timing:
         return []
     rows = [[name, _number(value, 1)] for name, value in timing.get("ms_per_image", {}).items()]
-    lines = ["", f"## Time per image ({timing.get('images', 0)} images, {timing.get('device', 'unknown device')})", ""]
+    lines = [
+        "",
+        f"## Time per image ({timing.get('images', 0)} images, "
+        f"{timing.get('device', 'unknown device')})",
+        "",
+    ]
     return lines + _table(["stage", "ms"], rows)
 
 
@@ -111,18 +121,29 @@ def _grasp_lines(grasp: Mapping[str, Any] | None) -> list[str]:
     rows = [
         [f"{mu:g}", _percent(rate), _percent(p1), _percent(pk), _percent(cleared)]
         for mu, rate, p1, pk, cleared in zip(
-            mus, grasp["success_rate"], grasp["precision_at_1"], grasp["precision_at_k"], grasp["percent_cleared"]
+            mus,
+            grasp["success_rate"],
+            grasp["precision_at_1"],
+            grasp["precision_at_k"],
+            grasp["percent_cleared"],
         )
     ]
     lines = [
         "",
-        f"## Grasps under the estimated poses (top {grasp['top_k']} per object, {grasp['objects']} objects)",
+        f"## Grasps under the estimated poses (top {grasp['top_k']} per object, {grasp['objects']} "
+        "objects)",
         "",
     ]
-    lines += _table(["mu", "success rate %", "Precision@1 %", f"Precision@{grasp['top_k']} %", "cleared %"], rows)
+    lines += _table(
+        ["mu", "success rate %", "Precision@1 %", f"Precision@{grasp['top_k']} %", "cleared %"],
+        rows,
+    )
     planning = grasp.get("planning_ms_per_image")
     if planning is not None:
-        lines += ["", f"Planning time, image to camera-frame grasps: {_number(planning, 1)} ms per image."]
+        lines += [
+            "",
+            f"Planning time, image to camera-frame grasps: {_number(planning, 1)} ms per image.",
+        ]
     return lines
 
 
@@ -144,31 +165,55 @@ def evaluation_markdown(payload: Mapping[str, Any]) -> str:
             ["AR_MSSD %", _percent(summary["ar_mssd"])],
             ["AR_MSPD %", _percent(summary["ar_mspd"])],
             ["AR (MSSD, MSPD; no VSD) %", _percent(summary["ar_mssd_mspd"])],
-            ["mean / median rotation error (deg)", f"{_number(summary['mean_rotation_error_deg'])} / {_number(summary['median_rotation_error_deg'])}"],
-            ["mean / median translation error (cm)", f"{_number(summary['mean_translation_error_cm'])} / {_number(summary['median_translation_error_cm'])}"],
+            [
+                "mean / median rotation error (deg)",
+                f"{_number(summary['mean_rotation_error_deg'])} / "
+                f"{_number(summary['median_rotation_error_deg'])}",
+            ],
+            [
+                "mean / median translation error (cm)",
+                f"{_number(summary['mean_translation_error_cm'])} / "
+                f"{_number(summary['median_translation_error_cm'])}",
+            ],
         ]
         lines += _table(["metric", "value"], rows)
         lines += ["", "## Per object", ""]
         per_object = [
-            [name, str(v["targets"]), _percent(v["add_s_0.1d"]), _percent(v["5deg5cm"]), _percent(v["ar_mssd"]), _percent(v["ar_mspd"])]
+            [
+                name,
+                str(v["targets"]),
+                _percent(v["add_s_0.1d"]),
+                _percent(v["5deg5cm"]),
+                _percent(v["ar_mssd"]),
+                _percent(v["ar_mspd"]),
+            ]
             for name, v in payload["per_object"].items()
         ]
-        lines += _table(["object", "targets", "ADD(-S)@0.1d %", "5deg5cm %", "AR_MSSD %", "AR_MSPD %"], per_object)
+        lines += _table(
+            ["object", "targets", "ADD(-S)@0.1d %", "5deg5cm %", "AR_MSSD %", "AR_MSPD %"],
+            per_object,
+        )
     else:
         exact, legacy = summary["exact"], summary["legacy"]
         rows = [[name, _percent(exact[name]), _percent(legacy[name])] for name in exact]
-        lines += ["NOCS mAP in % (exact: exact oriented IoU, misses count; legacy: the original code's IoU and matched-only pose AP).", ""]
+        lines += [
+            "NOCS mAP in % (exact: exact oriented IoU, misses count; legacy: the original code's "
+            "IoU and matched-only pose AP).",
+            "",
+        ]
         lines += _table(["criterion", "mAP exact", "mAP legacy"], rows)
         lines += ["", "## Per class (exact mode)", ""]
         names = list(exact)
         per_class = [
-            [name, str(payload["num_ground_truths"].get(name, 0))] + [_percent(values[m]) for m in names]
+            [name, str(payload["num_ground_truths"].get(name, 0))]
+            + [_percent(values[m]) for m in names]
             for name, values in payload["per_class"].items()
         ]
         lines += _table(["class", "targets"] + names, per_class)
         lines += [
             "",
-            f"Mean rotation error {_number(summary['mean_rotation_error_deg'])} deg, translation error "
+            f"Mean rotation error {_number(summary['mean_rotation_error_deg'])} deg, translation "
+            "error "
             f"{_number(summary['mean_translation_error_cm'])} cm, relative scale error "
             f"{_number(summary['mean_scale_error'], 3)} (estimated targets).",
         ]
@@ -223,10 +268,16 @@ def _instance_plots(evaluation: InstanceEvaluation) -> dict[str, bytes]:
     axes[0].plot(fractions, [(relative < f).mean() for f in fractions])
     axes[0].set_xlabel("ADD(-S) threshold / diameter")
     mssd_thresholds = np.asarray(MSSD_THRESHOLDS)
-    axes[1].plot(mssd_thresholds, [(evaluation.mssd_error < f * evaluation.diameters).mean() for f in mssd_thresholds], marker="o")
+    axes[1].plot(
+        mssd_thresholds,
+        [(evaluation.mssd_error < f * evaluation.diameters).mean() for f in mssd_thresholds],
+        marker="o",
+    )
     axes[1].set_xlabel("MSSD threshold / diameter")
     mspd_thresholds = np.asarray(MSPD_THRESHOLDS)
-    axes[2].plot(mspd_thresholds, [(evaluation.mspd_error < f).mean() for f in mspd_thresholds], marker="o")
+    axes[2].plot(
+        mspd_thresholds, [(evaluation.mspd_error < f).mean() for f in mspd_thresholds], marker="o"
+    )
     axes[2].set_xlabel("MSPD threshold (px at 640 px width)")
     for axis in axes:
         axis.set_ylabel("recall")
@@ -291,14 +342,23 @@ def _category_plots(evaluation: CategoryEvaluation) -> dict[str, bytes]:
 
 def _grasp_plot(grasps: GraspEvaluation) -> bytes:
     figure, axes = _subplots(3)
-    labels = {"rotation_deg": "rotation error (deg)", "translation_cm": "translation error (cm)", "add_s_cm": "ADD(-S) (cm)"}
+    labels = {
+        "rotation_deg": "rotation error (deg)",
+        "translation_cm": "translation error (cm)",
+        "add_s_cm": "ADD(-S) (cm)",
+    }
     columns = sorted({int(np.argmin(np.abs(grasps.mu_grid - mu))) for mu in (0.4, 0.8, 1.2)})
     for axis, (name, (errors, edges)) in zip(axes, grasps.error_bins().items()):
         rates, counts = grasps.success_by_error(errors, edges)
         centres = np.arange(len(edges) - 1)
         for m in columns:
             axis.plot(centres, rates[:, m], marker="o", label=f"mu {grasps.mu_grid[m]:g}")
-        axis.set_xticks(centres, [f"{a:g}-{b:g}" for a, b in zip(edges[:-1], edges[1:])], rotation=45, fontsize=7)
+        axis.set_xticks(
+            centres,
+            [f"{a:g}-{b:g}" for a, b in zip(edges[:-1], edges[1:])],
+            rotation=45,
+            fontsize=7,
+        )
         axis.set_xlabel(labels[name])
         axis.set_ylabel("grasp success")
         axis.set_ylim(0.0, 1.02)
@@ -314,15 +374,28 @@ def _fixed_point(pixel: np.ndarray) -> tuple[int, int]:
     return int(x), int(y)
 
 
-def _line(image: np.ndarray, start: np.ndarray, end: np.ndarray, color: tuple[int, int, int], thickness: int) -> None:
+def _line(
+    image: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    color: tuple[int, int, int],
+    thickness: int,
+) -> None:
     if not (np.all(np.isfinite(start)) and np.all(np.isfinite(end))):
         return
-    cv2.line(image, _fixed_point(start), _fixed_point(end), color, thickness, cv2.LINE_AA, _SUBPIXEL_BITS)
+    cv2.line(
+        image, _fixed_point(start), _fixed_point(end), color, thickness, cv2.LINE_AA, _SUBPIXEL_BITS
+    )
 
 
 def draw_boxes(
-    image: np.ndarray, K: np.ndarray, poses: Sequence[np.ndarray], sizes: Sequence[np.ndarray],
-    color: tuple[int, int, int], axes: bool = False, thickness: int = 2,
+    image: np.ndarray,
+    K: np.ndarray,
+    poses: Sequence[np.ndarray],
+    sizes: Sequence[np.ndarray],
+    color: tuple[int, int, int],
+    axes: bool = False,
+    thickness: int = 2,
 ) -> np.ndarray:
     """Draw oriented 3D boxes (and optionally their axes) on a copy of an RGB image.
 
@@ -371,7 +444,10 @@ def _box_pose(R: np.ndarray, center: np.ndarray) -> np.ndarray:
 
 
 def qualitative_boxes(
-    image: EvaluationImage, estimates: Sequence[ObjectEstimate], level: str, models: Mapping[int, Any] | None = None
+    image: EvaluationImage,
+    estimates: Sequence[ObjectEstimate],
+    level: str,
+    models: Mapping[int, Any] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Ground-truth and estimated box poses and sizes of one image.
 
@@ -399,7 +475,6 @@ def qualitative_boxes(
     return gt_poses, gt_sizes, est_poses, est_sizes
 
 
-
 def write_evaluation_report(
     output_dir: str | Path,
     payload: Mapping[str, Any],
@@ -425,16 +500,24 @@ def write_evaluation_report(
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
-    plots = _instance_plots(evaluation) if isinstance(evaluation, InstanceEvaluation) else _category_plots(evaluation)
+    plots = (
+        _instance_plots(evaluation)
+        if isinstance(evaluation, InstanceEvaluation)
+        else _category_plots(evaluation)
+    )
     if grasps is not None:
         plots["grasp_success_vs_error.png"] = _grasp_plot(grasps)
     for name, data in plots.items():
         files[name] = write_atomic(out / name, data)
     for image_id, picture in (qualitative or {}).items():
-        files[f"qualitative/{image_id}.png"] = write_png(out / "qualitative" / f"{image_id}.png", picture)
+        files[f"qualitative/{image_id}.png"] = write_png(
+            out / "qualitative" / f"{image_id}.png", picture
+        )
     table = evaluation_markdown(payload)
     files[TABLE_FILE] = write_atomic(out / TABLE_FILE, table)
     full = dict(payload)
     full["files"] = sorted([*files, METRICS_FILE])
-    files[METRICS_FILE] = write_atomic(out / METRICS_FILE, json.dumps(json_ready(full), indent=2, allow_nan=False) + "\n")
+    files[METRICS_FILE] = write_atomic(
+        out / METRICS_FILE, json.dumps(json_ready(full), indent=2, allow_nan=False) + "\n"
+    )
     return files, table

@@ -14,9 +14,10 @@ infinite errors. Benchmark numbers: ADD(-S)@0.1d, the ADD(-S) AUC over 0-10 cm, 
 10deg10cm, AR_MSSD, AR_MSPD and their mean (VSD is not computed: it needs depth renderings of the
 estimates, so this AR is the mean of two terms, not BOP's three).
 
-Category level (:func:`score_categories`): NOCS mAP (:func:`posenet.metrics.nocs_map.compute_nocs_map`)
-in the exact mode and the legacy mode, and per target the NOCS rotation error (the y axes only for
-symmetric targets) and the box-centre distance of its associated estimate, for error curves.
+Category level (:func:`score_categories`): NOCS mAP
+(:func:`posenet.metrics.nocs_map.compute_nocs_map`) in the exact mode and the legacy mode, and per
+target the NOCS rotation error (the y axes only for symmetric targets) and the box-centre distance
+of its associated estimate, for error curves.
 
 Image ids: a native scene's id is its scene id in six digits (as the NOCS export names files); a
 BOP scene's is ``{scene_id:06d}_{im_id:06d}``. BOP results files address native scenes as the BOP
@@ -41,8 +42,21 @@ from posenet.assets.categories import CATEGORY_IDS
 from posenet.assets.model import ObjectModel
 from posenet.geometry.symmetry import Symmetry
 from posenet.metrics.bop import bop_average_recall, mspd, mssd
-from posenet.metrics.nocs_map import NocsGroundTruth, NocsMapResult, NocsPrediction, compute_nocs_map
-from posenet.metrics.pose import add_s, add_s_auc, add_s_recall, rotation_error, symmetric_rotation_error, translation_error, within
+from posenet.metrics.nocs_map import (
+    NocsGroundTruth,
+    NocsMapResult,
+    NocsPrediction,
+    compute_nocs_map,
+)
+from posenet.metrics.pose import (
+    add_s,
+    add_s_auc,
+    add_s_recall,
+    rotation_error,
+    symmetric_rotation_error,
+    translation_error,
+    within,
+)
 
 __all__ = [
     "IMAGES_PER_BOP_SCENE",
@@ -110,7 +124,10 @@ class TargetObject:
     def nocs_ground_truth(self) -> NocsGroundTruth:
         """The target as the NOCS benchmark sees it."""
         return NocsGroundTruth(
-            class_id=self.class_id, R=self.R, t=self.box_center, size=self.extents,
+            class_id=self.class_id,
+            R=self.R,
+            t=self.box_center,
+            size=self.extents,
             handle_visible=self.handle_visible is not False,
         )
 
@@ -140,7 +157,9 @@ class EvaluationImage:
     table_normal: np.ndarray | None = None
 
 
-def evaluation_image(item: Mapping[str, Any], index: int, min_visible_fraction: float = 0.1) -> EvaluationImage:
+def evaluation_image(
+    item: Mapping[str, Any], index: int, min_visible_fraction: float = 0.1
+) -> EvaluationImage:
     """The evaluated image of a :class:`posenet.data.SceneDataset` item.
 
     Args:
@@ -179,9 +198,14 @@ def evaluation_image(item: Mapping[str, Any], index: int, min_visible_fraction: 
     height, width = np.asarray(item["rgb"]).shape[:2]
     normal = item.get("table_normal")
     return EvaluationImage(
-        index=int(index), image_id=image_id, scene_id=scene_id, im_id=im_id,
-        K=np.asarray(item["K"], dtype=np.float64), image_size=(int(height), int(width)),
-        targets=tuple(targets), table_normal=None if normal is None else np.asarray(normal, dtype=np.float64),
+        index=int(index),
+        image_id=image_id,
+        scene_id=scene_id,
+        im_id=im_id,
+        K=np.asarray(item["K"], dtype=np.float64),
+        image_size=(int(height), int(width)),
+        targets=tuple(targets),
+        table_normal=None if normal is None else np.asarray(normal, dtype=np.float64),
     )
 
 
@@ -244,12 +268,17 @@ def associate(
         match = np.full(len(image.targets), -1, dtype=np.int64)
         candidates = by_image.get(image.image_id, [])
         for key in sorted({_target_key(target, level) for target in image.targets}):
-            rows = [i for i, target in enumerate(image.targets) if _target_key(target, level) == key]
+            rows = [
+                i for i, target in enumerate(image.targets) if _target_key(target, level) == key
+            ]
             usable = [k for k in candidates if estimates[k].key == key and estimates[k].success]
             usable.sort(key=lambda k: -estimates[k].score)
             free = list(rows)
             for k in usable[: len(rows)]:
-                distances = [np.linalg.norm(estimates[k].t - _target_position(image.targets[i], level)) for i in free]
+                distances = [
+                    np.linalg.norm(estimates[k].t - _target_position(image.targets[i], level))
+                    for i in free
+                ]
                 best = free.pop(int(np.argmin(distances)))
                 match[best] = k
                 matched.add(k)
@@ -302,7 +331,9 @@ class InstanceEvaluation:
             return torch.as_tensor(x[rows], dtype=torch.float64)
 
         rotation, translation = tensor(self.rotation_error), tensor(self.translation_error)
-        recall = bop_average_recall(tensor(self.mssd_error), tensor(self.mspd_error), tensor(self.diameters))
+        recall = bop_average_recall(
+            tensor(self.mssd_error), tensor(self.mspd_error), tensor(self.diameters)
+        )
         found = np.isfinite(self.rotation_error[rows])
         return {
             "targets": int(rows.size),
@@ -328,7 +359,9 @@ class InstanceEvaluation:
     def per_object(self) -> dict[str, dict[str, float]]:
         """:meth:`summary` per model, keyed by the model's name."""
         return {
-            self.model_names.get(int(obj_id), str(obj_id)): self._numbers(np.flatnonzero(self.obj_ids == obj_id))
+            self.model_names.get(int(obj_id), str(obj_id)): self._numbers(
+                np.flatnonzero(self.obj_ids == obj_id)
+            )
             for obj_id in np.unique(self.obj_ids)
         }
 
@@ -367,7 +400,9 @@ def _mean_degrees(radians: np.ndarray) -> float | None:
     return _mean(np.degrees(radians))
 
 
-def _pose_arrays(estimates: Sequence[ObjectEstimate], index: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+def _pose_arrays(
+    estimates: Sequence[ObjectEstimate], index: np.ndarray
+) -> tuple[torch.Tensor, torch.Tensor]:
     R = np.full((index.size, 3, 3), np.nan)
     t = np.full((index.size, 3), np.nan)
     for row, k in enumerate(index):
@@ -399,12 +434,17 @@ def score_instances(
         raise ValueError("images: expected at least one evaluated object, got none")
     unknown = sorted({t.obj_id for _, _, t in flat} - set(models))
     if unknown:
-        raise ValueError(f"models: no model for the targets' obj_ids {unknown}; known {sorted(models)}")
+        raise ValueError(
+            f"models: no model for the targets' obj_ids {unknown}; known {sorted(models)}"
+        )
     matches, unmatched = associate(images, estimates, "instance")
     index = np.array([matches[image.image_id][i] for image, i, _ in flat], dtype=np.int64)
     obj_ids = np.array([t.obj_id for _, _, t in flat], dtype=np.int64)
     count = len(flat)
-    errors = {name: np.full(count, np.inf) for name in ("rotation", "translation", "add_s", "mssd", "mspd")}
+    errors = {
+        name: np.full(count, np.inf)
+        for name in ("rotation", "translation", "add_s", "mssd", "mspd")
+    }
     diameters = np.array([models[t.obj_id].diameter for _, _, t in flat])
     symmetric = np.array([models[t.obj_id].symmetry.kind != "none" for _, _, t in flat])
     for obj_id in np.unique(obj_ids):
@@ -424,7 +464,14 @@ def score_instances(
         for width in np.unique(widths):
             part = widths == width
             errors["mspd"][rows[part]] = mspd(
-                R_est[part], t_est[part], R_gt[part], t_gt[part], points, transforms, K[part], int(width)
+                R_est[part],
+                t_est[part],
+                R_gt[part],
+                t_gt[part],
+                points,
+                transforms,
+                K[part],
+                int(width),
             ).numpy()
     scores = np.array([estimates[k].score if k >= 0 else 0.0 for k in index])
     return InstanceEvaluation(
@@ -491,15 +538,18 @@ def nocs_predictions(estimates: Sequence[ObjectEstimate]) -> dict[str, list[Nocs
     predictions: dict[str, list[NocsPrediction]] = {}
     for estimate in estimates:
         if estimate.success:
-            prediction = NocsPrediction(estimate.key, estimate.score, estimate.R, estimate.t, estimate.size)
+            prediction = NocsPrediction(
+                estimate.key, estimate.score, estimate.R, estimate.t, estimate.size
+            )
         else:
             prediction = NocsPrediction.failure(estimate.key, estimate.score)
         predictions.setdefault(estimate.image_id, []).append(prediction)
     return predictions
 
 
-
-def score_categories(images: Sequence[EvaluationImage], estimates: Sequence[ObjectEstimate]) -> CategoryEvaluation:
+def score_categories(
+    images: Sequence[EvaluationImage], estimates: Sequence[ObjectEstimate]
+) -> CategoryEvaluation:
     """Score category-level estimates (module docstring).
 
     Args:
@@ -517,8 +567,13 @@ def score_categories(images: Sequence[EvaluationImage], estimates: Sequence[Obje
         raise ValueError("images: expected at least one evaluated object, got none")
     uncategorised = sorted({t.obj_id for _, _, t in flat if t.class_id == 0})
     if uncategorised:
-        raise ValueError(f"images: category-level scoring needs NOCS categories; obj_ids {uncategorised} have none")
-    ground_truths = {image.image_id: [t.nocs_ground_truth() for t in image.targets] for image in images}
+        raise ValueError(
+            f"images: category-level scoring needs NOCS categories; obj_ids {uncategorised} have "
+            "none"
+        )
+    ground_truths = {
+        image.image_id: [t.nocs_ground_truth() for t in image.targets] for image in images
+    }
     predictions = nocs_predictions(estimates)
     exact = compute_nocs_map(predictions, ground_truths, sweeps=True)
     legacy = compute_nocs_map(predictions, ground_truths, legacy=True, sweeps=True)
@@ -534,7 +589,9 @@ def score_categories(images: Sequence[EvaluationImage], estimates: Sequence[Obje
     scale = np.full(len(flat), np.inf)
     for row, ((_, _, target), k) in enumerate(zip(flat, index)):
         if k >= 0:
-            scale[row] = abs(np.linalg.norm(estimates[k].size) / np.linalg.norm(target.extents) - 1.0)
+            scale[row] = abs(
+                np.linalg.norm(estimates[k].size) / np.linalg.norm(target.extents) - 1.0
+            )
     return CategoryEvaluation(
         images=tuple(images),
         exact=exact,
@@ -546,4 +603,3 @@ def score_categories(images: Sequence[EvaluationImage], estimates: Sequence[Obje
         translation_error=translation,
         scale_error=scale,
     )
-

@@ -34,7 +34,12 @@ import numpy as np
 
 from posenet.assets.model import ObjectModel
 from posenet.grasp.collision import SupportPlane
-from posenet.grasp.evaluation import executed_grasp_success, percent_cleared, precision_at_k, success_rate_by_error
+from posenet.grasp.evaluation import (
+    executed_grasp_success,
+    percent_cleared,
+    precision_at_k,
+    success_rate_by_error,
+)
 from posenet.grasp.grasps import Grasps
 from posenet.grasp.quality import FRICTION_GRID
 from posenet.inference.grasp_planning import GraspLibrary, plan_grasps, top_grasps
@@ -72,7 +77,9 @@ class GraspEvaluation:
     sources: dict[str, str]
     drawn: dict[str, list[tuple[Grasps, np.ndarray]]]
 
-    def success_by_error(self, errors: np.ndarray, edges: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    def success_by_error(
+        self, errors: np.ndarray, edges: Sequence[float]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Success share of the executed grasps in bins of a per-target error.
 
         Args:
@@ -86,7 +93,9 @@ class GraspEvaluation:
         edges = np.asarray(edges, dtype=np.float64)
         rows = (self.executed > 0) & np.isfinite(errors)
         if not rows.any():
-            return np.full((edges.size - 1, self.mu_grid.size), np.nan), np.zeros(edges.size - 1, dtype=np.int64)
+            return np.full((edges.size - 1, self.mu_grid.size), np.nan), np.zeros(
+                edges.size - 1, dtype=np.int64
+            )
         share = self.success[rows].sum(1) / self.executed[rows][:, None]
         return success_rate_by_error(np.clip(errors[rows], edges[0], edges[-1]), share, edges)
 
@@ -96,13 +105,22 @@ class GraspEvaluation:
         totals = self.success.sum(axis=(0, 1))
         success_rate = totals / executed if executed else np.full(self.mu_grid.size, np.nan)
         p1 = np.array([precision_at_k(s, 1) for s in self.success]).reshape(-1, self.mu_grid.size)
-        pk = np.array([precision_at_k(s, self.top_k) for s in self.success]).reshape(-1, self.mu_grid.size)
+        pk = np.array([precision_at_k(s, self.top_k) for s in self.success]).reshape(
+            -1, self.mu_grid.size
+        )
         any_success = self.success.any(axis=1)  # (T, M)
-        cleared = [percent_cleared(self.image_ids, any_success[:, m])[1].mean() for m in range(self.mu_grid.size)]
+        cleared = [
+            percent_cleared(self.image_ids, any_success[:, m])[1].mean()
+            for m in range(self.mu_grid.size)
+        ]
         binned = {}
         for name, (errors, edges) in self.error_bins().items():
             rates, counts = self.success_by_error(errors, edges)
-            binned[name] = {"edges": list(edges), "rates": rates.tolist(), "counts": counts.tolist()}
+            binned[name] = {
+                "edges": list(edges),
+                "rates": rates.tolist(),
+                "counts": counts.tolist(),
+            }
         planning = list(self.planning_seconds.values())
         return {
             "mu": self.mu_grid.tolist(),
@@ -128,7 +146,9 @@ class GraspEvaluation:
         }
 
 
-def _support_plane(image: EvaluationImage, target: TargetObject, model: ObjectModel) -> SupportPlane | None:
+def _support_plane(
+    image: EvaluationImage, target: TargetObject, model: ObjectModel
+) -> SupportPlane | None:
     if image.table_normal is None:
         return None
     vertices = np.asarray(model.mesh.vertices) @ target.R.T + target.t
@@ -199,18 +219,27 @@ def score_grasps(
         # On a table, objects stand upright on the plane the CAD-frame labels assume.
         on_table = image.table_normal is not None
         if (shape.obj_id, on_table) not in ranked:
-            ranked[shape.obj_id, on_table] = top_grasps(library.grasps(shape), top_k, use_plane=on_table)
+            ranked[shape.obj_id, on_table] = top_grasps(
+                library.grasps(shape), top_k, use_plane=on_table
+            )
             sources[shape.name] = library.source(shape)
         grasps = ranked[shape.obj_id, on_table]
         if len(grasps) == 0:
             continue
         scale = float(np.linalg.norm(estimate.size)) if level == "category" else 1.0
         start = timer()
-        planned, fits = plan_grasps(grasps, estimate.R, estimate.t, scale=scale, level=level, shape=shape)
+        planned, fits = plan_grasps(
+            grasps, estimate.R, estimate.t, scale=scale, level=level, shape=shape
+        )
         planning[image.image_id] += timer() - start
         model = models[target.obj_id]
         outcome = executed_grasp_success(
-            model, planned, target.transform, mu, plane=_support_plane(image, target, model), collision=collision
+            model,
+            planned,
+            target.transform,
+            mu,
+            plane=_support_plane(image, target, model),
+            collision=collision,
         )
         outcome &= fits[:, None]
         success[row, : len(planned)] = outcome

@@ -3,11 +3,17 @@ import pytest
 
 from posenet.data.crops import CropBox, warp_crop
 from posenet.geometry.camera import crop_transform
-from posenet.inference.crop_correspondences import crop_mask_to_image, crop_pixel_centers, crop_points
+from posenet.inference.crop_correspondences import (
+    crop_mask_to_image,
+    crop_pixel_centers,
+    crop_points,
+)
 
 
 def _corners(center, size):
-    return np.array([center[0] - size / 2, center[1] - size / 2, center[0] + size / 2, center[1] + size / 2])
+    return np.array(
+        [center[0] - size / 2, center[1] - size / 2, center[0] + size / 2, center[1] + size / 2]
+    )
 
 
 @pytest.mark.parametrize("center, size, grid", [((100.3, 80.7), 57.0, 16), ((10.0, 5.0), 33.3, 7)])
@@ -16,7 +22,9 @@ def test_pixel_centres_invert_the_crop_transform(center, size, grid):
     cols, rows = np.meshgrid(np.arange(grid), np.arange(grid))
     output = np.stack([cols, rows, np.ones_like(cols)], axis=-1).astype(np.float64)
     expected = output @ np.linalg.inv(transform).T
-    np.testing.assert_allclose(crop_pixel_centers(np.array(center), size, grid), expected[..., :2], atol=1e-10)
+    np.testing.assert_allclose(
+        crop_pixel_centers(np.array(center), size, grid), expected[..., :2], atol=1e-10
+    )
 
 
 def test_crop_points_are_the_nearest_pixels_as_cv2_samples_them():
@@ -49,7 +57,9 @@ def test_mask_round_trips_through_the_full_image():
 
 
 def test_mask_of_a_box_outside_the_image_is_empty_and_bad_input_is_named():
-    assert not crop_mask_to_image(np.ones((4, 4), bool), np.array([500.0, 500.0]), 10.0, (50, 50)).any()
+    assert not crop_mask_to_image(
+        np.ones((4, 4), bool), np.array([500.0, 500.0]), 10.0, (50, 50)
+    ).any()
     with pytest.raises(ValueError, match="crop_mask"):
         crop_mask_to_image(np.ones((4, 5), bool), np.array([5.0, 5.0]), 10.0, (50, 50))
     with pytest.raises(ValueError, match="box_size"):

@@ -4,7 +4,12 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from posenet.inference.dense_fitting import fit_nocs_similarity, fit_rigid, flatten_crop_grid, nocs_box_size
+from posenet.inference.dense_fitting import (
+    fit_nocs_similarity,
+    fit_rigid,
+    flatten_crop_grid,
+    nocs_box_size,
+)
 
 EXTENTS = np.array([0.12, 0.07, 0.05])
 
@@ -16,7 +21,9 @@ def _surface(count, seed):
 
 def _poses(count, seed):
     rotations = Rotation.random(count, random_state=seed).as_matrix()
-    translations = np.random.default_rng(seed).uniform([-0.2, -0.1, 0.5], [0.2, 0.1, 1.0], (count, 3))
+    translations = np.random.default_rng(seed).uniform(
+        [-0.2, -0.1, 0.5], [0.2, 0.1, 1.0], (count, 3)
+    )
     return rotations, translations
 
 
@@ -33,12 +40,16 @@ def test_nocs_similarity_recovers_scale_pose_and_box_size_from_perfect_predictio
     points = np.einsum("bij,bnj->bni", R, scales[:, None, None] * (nocs - 0.5)) + t[:, None]
     valid = torch.ones(3, 600, dtype=torch.bool)
     valid[1, 300:] = False  # objects may have different numbers of valid points
-    fit = fit_nocs_similarity(torch.tensor(nocs, dtype=dtype), torch.tensor(points, dtype=dtype), valid, seed=0)
+    fit = fit_nocs_similarity(
+        torch.tensor(nocs, dtype=dtype), torch.tensor(points, dtype=dtype), valid, seed=0
+    )
     tol = 1e-5 if dtype == torch.float64 else 1e-4
     assert fit.success.all() and fit.reasons == (None, None, None)
     np.testing.assert_allclose(fit.scale.numpy(), scales, rtol=tol)
     np.testing.assert_allclose(fit.R.numpy(), R, atol=tol)
-    np.testing.assert_allclose(fit.t.numpy(), t, atol=tol)  # t is the box centre (the mesh is centred)
+    np.testing.assert_allclose(
+        fit.t.numpy(), t, atol=tol
+    )  # t is the box centre (the mesh is centred)
     # Surface samples of a box reach its faces, so the 98th percentile of |nocs - 0.5| is the
     # half-extent: the size is the instance's box, scaled.
     expected_size = scales[:, None] * EXTENTS / diagonal
@@ -58,7 +69,10 @@ def test_robust_fit_and_box_size_resist_outliers_where_legacy_does_not():
     args = torch.tensor(nocs)[None], torch.tensor(points)[None]
     robust = fit_nocs_similarity(*args, seed=1)
     legacy = fit_nocs_similarity(*args, box_size="legacy", legacy_ransac=True)
-    assert _angle(robust.R[0].numpy(), R[0]) < 0.1 and np.linalg.norm(robust.t[0].numpy() - t[0]) < 1e-3
+    assert (
+        _angle(robust.R[0].numpy(), R[0]) < 0.1
+        and np.linalg.norm(robust.t[0].numpy() - t[0]) < 1e-3
+    )
     assert _angle(legacy.R[0].numpy(), R[0]) > 0.5
     true_size = EXTENTS
     assert np.abs(robust.size[0].numpy() - true_size).max() < 0.05 * true_size.max()
@@ -76,7 +90,9 @@ def test_box_size_percentile_matches_numpy_and_legacy_is_the_max():
     legacy = nocs_box_size(torch.tensor(nocs), torch.tensor(mask), scale, "legacy").numpy()
     for b in range(2):
         deviation = np.abs(nocs[b][mask[b]] - 0.5)
-        np.testing.assert_allclose(size[b], 2 * np.percentile(deviation, 90, axis=0) * scale[b].item())
+        np.testing.assert_allclose(
+            size[b], 2 * np.percentile(deviation, 90, axis=0) * scale[b].item()
+        )
         np.testing.assert_allclose(legacy[b], 2 * deviation.max(0) * scale[b].item())
     with pytest.raises(ValueError, match="box_size"):
         nocs_box_size(torch.tensor(nocs), torch.tensor(mask), scale, "max")
@@ -87,7 +103,9 @@ def test_rigid_fit_recovers_the_pose_with_the_known_model_size():
     coords = np.stack([_surface(400, seed=10 + b) for b in range(2)])
     points = np.einsum("bij,bnj->bni", R, coords) + t[:, None]
     extents = torch.tensor(np.stack([EXTENTS, EXTENTS]))
-    fit = fit_rigid(torch.tensor(coords), torch.tensor(points), extents=extents, diameter=0.15, seed=0)
+    fit = fit_rigid(
+        torch.tensor(coords), torch.tensor(points), extents=extents, diameter=0.15, seed=0
+    )
     assert fit.success.all()
     np.testing.assert_allclose(fit.scale.numpy(), 1.0)
     np.testing.assert_allclose(fit.R.numpy(), R, atol=1e-9)
@@ -109,7 +127,11 @@ def test_failed_fits_say_why_and_carry_no_pose():
     assert fit.success.tolist() == [False, False, True]
     assert "too few valid correspondences (4 < 5)" in fit.reasons[0]
     assert "inlier ratio" in fit.reasons[1] and "min_inlier_ratio 0.5" in fit.reasons[1]
-    assert torch.isnan(fit.R[:2]).all() and torch.isnan(fit.t[:2]).all() and torch.isnan(fit.scale[:2]).all()
+    assert (
+        torch.isnan(fit.R[:2]).all()
+        and torch.isnan(fit.t[:2]).all()
+        and torch.isnan(fit.scale[:2]).all()
+    )
     estimates = fit.estimates()
     assert not estimates[0].success and estimates[0].failure_reason == fit.reasons[0]
     assert np.isnan(estimates[1].R).all()

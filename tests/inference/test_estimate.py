@@ -7,15 +7,27 @@ from posenet.inference.estimate import PoseEstimate, StageTimings
 
 
 def test_a_failed_estimate_carries_no_pose_never_an_identity():
-    estimate = PoseEstimate(R=np.eye(3), t=np.zeros(3), scale=1.0, size=np.ones(3), success=False, failure_reason="no inliers", score=0.7)
-    assert np.isnan(estimate.R).all() and np.isnan(estimate.t).all() and np.isnan(estimate.size).all()
+    estimate = PoseEstimate(
+        R=np.eye(3),
+        t=np.zeros(3),
+        scale=1.0,
+        size=np.ones(3),
+        success=False,
+        failure_reason="no inliers",
+        score=0.7,
+    )
+    assert (
+        np.isnan(estimate.R).all() and np.isnan(estimate.t).all() and np.isnan(estimate.size).all()
+    )
     assert math.isnan(estimate.scale) and estimate.score == 0.0 and not estimate.refined
     assert np.isnan(estimate.transform[:3]).all()
 
 
 def test_a_successful_estimate_keeps_its_similarity_transform():
     R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    estimate = PoseEstimate(R=R, t=[0.1, 0.2, 0.9], scale=0.25, size=[0.1, 0.2, 0.1], success=True, score=0.9)
+    estimate = PoseEstimate(
+        R=R, t=[0.1, 0.2, 0.9], scale=0.25, size=[0.1, 0.2, 0.1], success=True, score=0.9
+    )
     point = np.array([0.2, -0.4, 0.1, 1.0])
     expected = 0.25 * R @ point[:3] + np.array([0.1, 0.2, 0.9])
     np.testing.assert_allclose((estimate.transform @ point)[:3], expected)
@@ -24,10 +36,32 @@ def test_a_successful_estimate_keeps_its_similarity_transform():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        ({"success": True, "R": np.full((3, 3), np.nan), "scale": 1.0, "size": np.ones(3), "t": np.zeros(3)}, "finite"),
-        ({"success": True, "R": np.eye(3), "scale": 0.0, "size": np.ones(3), "t": np.zeros(3)}, "positive"),
+        (
+            {
+                "success": True,
+                "R": np.full((3, 3), np.nan),
+                "scale": 1.0,
+                "size": np.ones(3),
+                "t": np.zeros(3),
+            },
+            "finite",
+        ),
+        (
+            {"success": True, "R": np.eye(3), "scale": 0.0, "size": np.ones(3), "t": np.zeros(3)},
+            "positive",
+        ),
         ({"success": False}, "must say why"),
-        ({"success": True, "failure_reason": "x", "R": np.eye(3), "scale": 1.0, "size": np.ones(3), "t": np.zeros(3)}, "has none"),
+        (
+            {
+                "success": True,
+                "failure_reason": "x",
+                "R": np.eye(3),
+                "scale": 1.0,
+                "size": np.ones(3),
+                "t": np.zeros(3),
+            },
+            "has none",
+        ),
         ({"success": False, "failure_reason": "x", "R": np.eye(4)}, r"R: expected shape \(3, 3\)"),
     ],
 )

@@ -45,7 +45,10 @@ class OracleDirect(DirectPose):
 def _sample(image: np.ndarray, center: np.ndarray, size: float, grid: int) -> np.ndarray:
     """The value of the full-image pixel nearest to each crop pixel centre (0 outside)."""
     pixels = crop_pixel_centers(center, size, grid)
-    cols, rows = np.floor(pixels[..., 0] + 0.5).astype(int), np.floor(pixels[..., 1] + 0.5).astype(int)
+    cols, rows = (
+        np.floor(pixels[..., 0] + 0.5).astype(int),
+        np.floor(pixels[..., 1] + 0.5).astype(int),
+    )
     inside = (cols >= 0) & (cols < image.shape[1]) & (rows >= 0) & (rows < image.shape[0])
     out = np.zeros((grid, grid, *image.shape[2:]), dtype=np.float64)
     out[inside] = image[rows[inside], cols[inside]]
@@ -62,7 +65,9 @@ def _crops(scenes, index=0, crop_size=32):
         def __getitem__(self, k):
             return scenes[index]
 
-    dataset = ObjectCropDataset(One(), crop_size=crop_size, label_stride=2, classes="object", labels=False, model_points=8)
+    dataset = ObjectCropDataset(
+        One(), crop_size=crop_size, label_stride=2, classes="object", labels=False, model_points=8
+    )
     return collate_crops([dataset[k] for k in range(len(dataset))])
 
 
@@ -71,10 +76,17 @@ def _oracle_maps(scene, batch, normalize):
     logits, coords = [], []
     for b in range(batch["rgb"].shape[0]):
         center, size = batch["box_center"][b].double().numpy(), float(batch["box_size"][b])
-        mask = _sample((scene["mask"] == int(batch["instance_id"][b])).astype(np.float64), center, size, 16) > 0.5
+        mask = (
+            _sample(
+                (scene["mask"] == int(batch["instance_id"][b])).astype(np.float64), center, size, 16
+            )
+            > 0.5
+        )
         coords.append(normalize(_sample(scene["coords"], center, size, 16), b))
         logits.append(np.where(mask, 10.0, -10.0))
-    return torch.tensor(np.stack(logits)), torch.tensor(np.stack(coords)).permute(0, 3, 1, 2).float()
+    return torch.tensor(np.stack(logits)), torch.tensor(np.stack(coords)).permute(
+        0, 3, 1, 2
+    ).float()
 
 
 def _coords_oracle(scene, batch, blind: tuple[int, ...] = ()) -> OracleCoords:
@@ -116,7 +128,9 @@ def test_pnp_on_perfect_predictions_at_the_crop_pixels_recovers_the_true_poses(f
     logits, _ = _oracle_maps(scene, batch, lambda c, b: c)
     coords = []
     for b in range(2):
-        pixels = crop_pixel_centers(batch["box_center"][b].double().numpy(), float(batch["box_size"][b]), 16)
+        pixels = crop_pixel_centers(
+            batch["box_center"][b].double().numpy(), float(batch["box_size"][b]), 16
+        )
         z = 0.6 + 0.001 * pixels[..., 0] + 0.0005 * pixels[..., 1]
         camera = (np.concatenate([pixels, np.ones_like(z)[..., None]], -1) @ K_inv.T) * z[..., None]
         R, t = batch["R"][b].double().numpy(), batch["t"][b].double().numpy()
@@ -152,13 +166,19 @@ def test_direct_predictions_are_taken_as_they_are_and_bad_ones_fail(fake_scenes)
     first, second = estimator.estimate(batch)
     np.testing.assert_allclose(first.R, R[0].double().numpy(), atol=1e-7)
     assert first.success and first.score == 1.0
-    assert not second.success and "behind the camera" in second.failure_reason and np.isnan(second.t).all()
+    assert (
+        not second.success
+        and "behind the camera" in second.failure_reason
+        and np.isnan(second.t).all()
+    )
 
 
 def test_an_empty_mask_is_a_failed_fit_never_an_identity(fake_scenes):
     scene = fake_scenes[0]
     batch = _crops(fake_scenes)
-    estimates = PoseEstimator(_coords_oracle(scene, batch, blind=(1,))).estimate(batch, depth=scene["depth"])
+    estimates = PoseEstimator(_coords_oracle(scene, batch, blind=(1,))).estimate(
+        batch, depth=scene["depth"]
+    )
     assert estimates[0].success and not estimates[1].success
     assert "too few valid correspondences (0 < 5)" in estimates[1].failure_reason
     assert np.isnan(estimates[1].R).all()
@@ -167,7 +187,9 @@ def test_an_empty_mask_is_a_failed_fit_never_an_identity(fake_scenes):
 def test_icp_refinement_runs_on_successful_fits_only(fake_scenes):
     scene = fake_scenes[0]
     batch = _crops(fake_scenes)
-    estimator = PoseEstimator(_coords_oracle(scene, batch, blind=(1,)), refine="icp", models=fake_scenes.models)
+    estimator = PoseEstimator(
+        _coords_oracle(scene, batch, blind=(1,)), refine="icp", models=fake_scenes.models
+    )
     first, second = estimator.estimate(batch, depth=scene["depth"])
     # The fake scene's depth is a plane, not the model's surface: ICP finds too little support
     # and keeps the fit, saying why; the failed fit stays failed.
@@ -182,7 +204,11 @@ def test_estimator_options_that_cannot_apply_are_refused(fake_scenes):
     with pytest.raises(ValueError, match="category-level NOCS has no instance model"):
         PoseEstimator(OracleNocs(**TINY), refine="icp", models=fake_scenes.models)
     with pytest.raises(ValueError, match="predicts no mask"):
-        PoseEstimator(OracleDirect(encoder="small", base_channels=4, crop_size=32), refine="icp", models=fake_scenes.models)
+        PoseEstimator(
+            OracleDirect(encoder="small", base_channels=4, crop_size=32),
+            refine="icp",
+            models=fake_scenes.models,
+        )
     with pytest.raises(ValueError, match="models: refine='icp' needs"):
         PoseEstimator(coords, refine="icp")
     with pytest.raises(ValueError, match="fitting: unknown value 'kabsch'"):
@@ -193,7 +219,9 @@ def test_estimator_options_that_cannot_apply_are_refused(fake_scenes):
     with pytest.raises(ValueError, match="needs depth"):
         PoseEstimator(coords).estimate(batch)
     with pytest.raises(ValueError, match=r"crops: missing keys \['box_center'\]"):
-        PoseEstimator(coords).estimate({k: v for k, v in batch.items() if k != "box_center"}, depth=np.ones((4, 4)))
+        PoseEstimator(coords).estimate(
+            {k: v for k, v in batch.items() if k != "box_center"}, depth=np.ones((4, 4))
+        )
 
 
 def test_depth_point_maps_feed_the_fit_consistently(fake_scenes):

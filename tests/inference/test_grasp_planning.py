@@ -37,7 +37,9 @@ def test_annotations_of_the_annotation_tool_are_preferred(tmp_path, monkeypatch)
     monkeypatch.setattr("posenet.inference.grasp_planning.synthesize_grasps", None)
     library = GraspLibrary(tmp_path, count=999)
     assert library.source(BOX) == "annotation"
-    np.testing.assert_array_equal(library.grasps(BOX).poses, Grasps.load(tmp_path / "box.npz").poses)
+    np.testing.assert_array_equal(
+        library.grasps(BOX).poses, Grasps.load(tmp_path / "box.npz").poses
+    )
 
 
 def test_top_grasps_hold_in_the_cad_frame_are_ranked_and_spread(library):
@@ -48,7 +50,9 @@ def test_top_grasps_hold_in_the_cad_frame_are_ranked_and_spread(library):
     assert np.all(np.diff(top.scores) <= 1e-12)
     for i in range(len(top)):
         near = np.linalg.norm(top.poses[i + 1 :, :3, 3] - top.poses[i, :3, 3], axis=1) < 0.03
-        similar = _rotation_angles(top.poses[i, :3, :3], top.poses[i + 1 :, :3, :3]) < np.radians(30)
+        similar = _rotation_angles(top.poses[i, :3, :3], top.poses[i + 1 :, :3, :3]) < np.radians(
+            30
+        )
         assert not (near & similar).any()  # GraspNet's NMS
     with pytest.raises(ValueError, match="k: expected a positive integer"):
         top_grasps(grasps, 0)
@@ -61,7 +65,9 @@ def test_planning_moves_grasps_through_rigid_and_similarity_poses(library):
     planned, fits = plan_grasps(grasps, R, t)
     np.testing.assert_allclose(planned.poses, pose_matrix(R, t) @ grasps.poses)
     assert fits.all()
-    scaled, scaled_fits = plan_grasps(grasps, R, t, scale=0.5 * BOX.diagonal, level="category", shape=BOX)
+    scaled, scaled_fits = plan_grasps(
+        grasps, R, t, scale=0.5 * BOX.diagonal, level="category", shape=BOX
+    )
     expected, expected_fits = category_grasps_to_camera(grasps, BOX, 0.5 * BOX.diagonal, R, t)
     np.testing.assert_allclose(scaled.poses, expected.poses)
     np.testing.assert_allclose(scaled.widths, 0.5 * grasps.widths)

@@ -9,7 +9,9 @@ from posenet.inference.pnp import fit_pnp
 
 
 def _correspondences(seed=0, count=300):
-    points, _ = trimesh.sample.sample_surface(trimesh.creation.box((0.1, 0.08, 0.05)), count, seed=seed)
+    points, _ = trimesh.sample.sample_surface(
+        trimesh.creation.box((0.1, 0.08, 0.05)), count, seed=seed
+    )
     R = Rotation.random(random_state=seed).as_matrix()
     t = np.array([0.05, -0.03, 0.8])
     pixels = np.asarray(project_points(points @ R.T + t, DEFAULT_K))
@@ -48,7 +50,11 @@ def test_pnp_failures_say_why_and_carry_no_pose():
     valid = np.zeros(len(points), bool)
     valid[:5] = True
     fit = fit_pnp(points, pixels, DEFAULT_K, valid)
-    assert not fit.success and "too few valid correspondences (5 < 6)" in fit.reason and np.isnan(fit.R).all()
+    assert (
+        not fit.success
+        and "too few valid correspondences (5 < 6)" in fit.reason
+        and np.isnan(fit.R).all()
+    )
     estimate = fit.estimate(np.ones(3))
     assert not estimate.success and estimate.failure_reason == fit.reason
     rng = np.random.default_rng(0)

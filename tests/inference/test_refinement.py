@@ -57,7 +57,10 @@ def test_refinements_without_support_keep_the_initial_pose_and_say_why():
     R0, t0 = np.stack([R_gt, R_gt]), np.stack([t_gt, t_gt])
     result = refine_with_icp(R0, t0, [far, far[:3]], [surface] * 2, [normals] * 2)
     assert not result.accepted.any()
-    assert "below min_fitness" in result.notes[0] and "too few observed depth points" in result.notes[1]
+    assert (
+        "below min_fitness" in result.notes[0]
+        and "too few observed depth points" in result.notes[1]
+    )
     np.testing.assert_array_equal(result.R, R0)
     np.testing.assert_array_equal(result.t, t0)
 
@@ -65,8 +68,12 @@ def test_refinements_without_support_keep_the_initial_pose_and_say_why():
 def test_refinement_refuses_failed_initial_poses_and_bad_options():
     surface, normals = model_surface_samples(BOX, 100)
     with pytest.raises(ValueError, match="finite initial poses"):
-        refine_with_icp(np.full((1, 3, 3), np.nan), np.zeros((1, 3)), [surface], [surface], [normals])
+        refine_with_icp(
+            np.full((1, 3, 3), np.nan), np.zeros((1, 3)), [surface], [surface], [normals]
+        )
     with pytest.raises(ValueError, match="method"):
-        refine_with_icp(np.eye(3)[None], np.zeros((1, 3)), [surface], [surface], [normals], method="magic")
+        refine_with_icp(
+            np.eye(3)[None], np.zeros((1, 3)), [surface], [surface], [normals], method="magic"
+        )
     with pytest.raises(ValueError, match="observed: expected 1 clouds"):
         refine_with_icp(np.eye(3)[None], np.zeros((1, 3)), [], [surface], [normals])

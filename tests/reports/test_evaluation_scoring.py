@@ -20,33 +20,64 @@ from posenet.reports.evaluation_scoring import (
 )
 
 BOX = ObjectModel("box", 1, trimesh.creation.box((0.1, 0.06, 0.04)))
-CAN = ObjectModel("can", 2, trimesh.creation.cylinder(0.03, 0.1, sections=64), symmetry=Symmetry.about_axis((0.0, 0.0, 1.0)))
+CAN = ObjectModel(
+    "can",
+    2,
+    trimesh.creation.cylinder(0.03, 0.1, sections=64),
+    symmetry=Symmetry.about_axis((0.0, 0.0, 1.0)),
+)
 MODELS = {1: BOX, 2: CAN}
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 
 
-def _target(obj_id, R, t, class_id=0, extents=(0.1, 0.06, 0.04), instance_id=1, handle_visible=None):
+def _target(
+    obj_id, R, t, class_id=0, extents=(0.1, 0.06, 0.04), instance_id=1, handle_visible=None
+):
     model = MODELS.get(obj_id, BOX)
     return TargetObject(
-        instance_id=instance_id, obj_id=obj_id, class_id=class_id, R=np.asarray(R, float), t=np.asarray(t, float),
-        center=np.zeros(3), extents=np.asarray(extents, float), symmetry=model.symmetry, handle_visible=handle_visible,
+        instance_id=instance_id,
+        obj_id=obj_id,
+        class_id=class_id,
+        R=np.asarray(R, float),
+        t=np.asarray(t, float),
+        center=np.zeros(3),
+        extents=np.asarray(extents, float),
+        symmetry=model.symmetry,
+        handle_visible=handle_visible,
         visib_fract=1.0,
     )
 
 
 def _image(targets, image_id="000000"):
-    return EvaluationImage(index=0, image_id=image_id, scene_id=0, im_id=0, K=K, image_size=(480, 640), targets=tuple(targets))
+    return EvaluationImage(
+        index=0,
+        image_id=image_id,
+        scene_id=0,
+        im_id=0,
+        K=K,
+        image_size=(480, 640),
+        targets=tuple(targets),
+    )
 
 
 def test_association_pairs_nearest_targets_keeps_the_top_estimates_and_skips_failures():
-    a, b = _target(1, np.eye(3), [0.0, 0.0, 1.0]), _target(1, np.eye(3), [0.2, 0.0, 1.0], instance_id=2)
+    a, b = (
+        _target(1, np.eye(3), [0.0, 0.0, 1.0]),
+        _target(1, np.eye(3), [0.2, 0.0, 1.0], instance_id=2),
+    )
     image = _image([a, b])
     estimates = [
         ObjectEstimate("000000", 1, 0.9, np.eye(3), np.array([0.19, 0.0, 1.0])),  # near b
-        ObjectEstimate("000000", 1, 0.2, np.eye(3), np.array([0.0, 0.01, 1.0])),  # third by score: dropped
+        ObjectEstimate(
+            "000000", 1, 0.2, np.eye(3), np.array([0.0, 0.01, 1.0])
+        ),  # third by score: dropped
         ObjectEstimate("000000", 1, 0.95, success=False),  # failed: never matched
-        ObjectEstimate("000000", 1, 0.5, np.eye(3), np.array([0.18, 0.0, 1.0])),  # b taken: goes to a
-        ObjectEstimate("000000", 2, 0.99, np.eye(3), np.array([0.0, 0.0, 1.0])),  # an object not in the image
+        ObjectEstimate(
+            "000000", 1, 0.5, np.eye(3), np.array([0.18, 0.0, 1.0])
+        ),  # b taken: goes to a
+        ObjectEstimate(
+            "000000", 2, 0.99, np.eye(3), np.array([0.0, 0.0, 1.0])
+        ),  # an object not in the image
     ]
     matches, unmatched = associate([image], estimates, "instance")
     np.testing.assert_array_equal(matches["000000"], [3, 0])
@@ -64,8 +95,16 @@ def test_instance_errors_match_hand_computed_values():
     np.testing.assert_allclose(evaluation.add_s_error, [0.01])  # every point moves by the shift
     np.testing.assert_allclose(evaluation.mssd_error, [0.01])
     points = torch.from_numpy(BOX.sample_points(1000, seed=1))
-    expected = mspd(torch.tensor(R)[None], torch.tensor(t + shift)[None], torch.tensor(R)[None], torch.tensor(t)[None],
-                    points, BOX.symmetry.transforms(), torch.tensor(K)[None], 640)
+    expected = mspd(
+        torch.tensor(R)[None],
+        torch.tensor(t + shift)[None],
+        torch.tensor(R)[None],
+        torch.tensor(t)[None],
+        points,
+        BOX.symmetry.transforms(),
+        torch.tensor(K)[None],
+        640,
+    )
     np.testing.assert_allclose(evaluation.mspd_error, expected.numpy())
     summary = evaluation.summary()
     assert summary["add_s_0.1d"] == (0.01 < 0.1 * BOX.diameter)
@@ -77,7 +116,9 @@ def test_a_symmetric_object_turned_about_its_axis_has_no_rotation_error():
     R = Rotation.random(random_state=0).as_matrix()
     t = np.array([0.0, 0.0, 0.7])
     turned = R @ Rotation.from_rotvec([0.0, 0.0, math.radians(40)]).as_matrix()
-    evaluation = score_instances([_image([_target(2, R, t)])], [ObjectEstimate("000000", 2, 1.0, turned, t)], MODELS)
+    evaluation = score_instances(
+        [_image([_target(2, R, t)])], [ObjectEstimate("000000", 2, 1.0, turned, t)], MODELS
+    )
     assert evaluation.rotation_error[0] < 1e-6
     assert evaluation.symmetric[0] and evaluation.add_s_error[0] < 0.003  # nearest sample point
     assert evaluation.summary()["add_s_0.1d"] == 1.0
@@ -85,7 +126,13 @@ def test_a_symmetric_object_turned_about_its_axis_has_no_rotation_error():
 
 def test_misses_count_in_every_recall_and_in_the_precision_recall_curve():
     R, t = np.eye(3), np.array([0.0, 0.0, 1.0])
-    image = _image([_target(1, R, t), _target(1, R, t + [0.3, 0, 0], instance_id=2), _target(2, R, t + [0, 0.2, 0], instance_id=3)])
+    image = _image(
+        [
+            _target(1, R, t),
+            _target(1, R, t + [0.3, 0, 0], instance_id=2),
+            _target(2, R, t + [0, 0.2, 0], instance_id=3),
+        ]
+    )
     estimates = [
         ObjectEstimate("000000", 1, 0.9, R, t),  # correct
         ObjectEstimate("000000", 1, 0.4, R, t + [0.35, 0, 0]),  # 5 cm off: wrong
@@ -106,12 +153,18 @@ def test_misses_count_in_every_recall_and_in_the_precision_recall_curve():
 def test_two_laptops_one_perfect_detection_through_the_scoring_path():
     # REFERENCES section 1: 3D50 AP 0.5; 5deg5cm AP 0.5 when misses count, 1.0 in legacy mode.
     R = np.eye(3)
-    targets = [_target(1, R, [0.0, 0.0, 1.0], class_id=5, extents=(0.3, 0.2, 0.25)),
-               _target(1, R, [0.5, 0.0, 1.5], class_id=5, extents=(0.3, 0.2, 0.25), instance_id=2)]
-    estimate = ObjectEstimate("000000", 5, 0.9, R, np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.2, 0.25]))
+    targets = [
+        _target(1, R, [0.0, 0.0, 1.0], class_id=5, extents=(0.3, 0.2, 0.25)),
+        _target(1, R, [0.5, 0.0, 1.5], class_id=5, extents=(0.3, 0.2, 0.25), instance_id=2),
+    ]
+    estimate = ObjectEstimate(
+        "000000", 5, 0.9, R, np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.2, 0.25])
+    )
     evaluation = score_categories([_image(targets)], [estimate])
     summary = evaluation.summary()
-    assert summary["exact"]["3D50"] == pytest.approx(0.5) and summary["exact"]["5deg5cm"] == pytest.approx(0.5)
+    assert summary["exact"]["3D50"] == pytest.approx(0.5) and summary["exact"][
+        "5deg5cm"
+    ] == pytest.approx(0.5)
     assert summary["legacy"]["5deg5cm"] == pytest.approx(1.0)
     np.testing.assert_allclose(evaluation.rotation_error[0], 0.0, atol=1e-7)
     assert np.isinf(evaluation.rotation_error[1]) and summary["estimated"] == 1
@@ -120,10 +173,16 @@ def test_two_laptops_one_perfect_detection_through_the_scoring_path():
 def test_category_errors_use_the_y_axis_for_symmetric_targets_and_hidden_mug_handles():
     R = np.eye(3)
     about_y = Rotation.from_rotvec([0.0, 1.2, 0.0]).as_matrix()
-    targets = [_target(1, R, [0, 0, 1.0], class_id=4, instance_id=1),  # can
-               _target(1, R, [0.3, 0, 1.0], class_id=6, instance_id=2, handle_visible=False),  # mug, handle hidden
-               _target(1, R, [0.6, 0, 1.0], class_id=6, instance_id=3, handle_visible=True)]  # mug, handle seen
-    estimates = [ObjectEstimate("000000", t.class_id, 1.0, about_y, t.box_center, t.extents) for t in targets]
+    targets = [
+        _target(1, R, [0, 0, 1.0], class_id=4, instance_id=1),  # can
+        _target(
+            1, R, [0.3, 0, 1.0], class_id=6, instance_id=2, handle_visible=False
+        ),  # mug, handle hidden
+        _target(1, R, [0.6, 0, 1.0], class_id=6, instance_id=3, handle_visible=True),
+    ]  # mug, handle seen
+    estimates = [
+        ObjectEstimate("000000", t.class_id, 1.0, about_y, t.box_center, t.extents) for t in targets
+    ]
     evaluation = score_categories([_image(targets)], estimates)
     np.testing.assert_allclose(evaluation.rotation_error, [0.0, 0.0, 1.2], atol=1e-7)
 
