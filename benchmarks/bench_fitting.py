@@ -29,8 +29,10 @@ threads on a 2-core machine that other jobs share, every parallel region of torc
 for a second core (a scheduler time slice, milliseconds), which dominates small fits.
 
 Times are medians over ``--repeats`` after a warm-up, per object; errors are medians over the
-objects of the rotation angle (degrees), the translation (mm) and the relative scale (%). A
-second table shows how the time per object grows with the number of points and objects.
+objects of the rotation angle (degrees), the translation (mm) and the relative scale (%). The row
+"umeyama on the true inliers" is the accuracy the noise allows (no timing): RANSAC fits at that
+level differ from each other only by which hypothesis won. A second table shows how the time per
+object grows with the number of points and objects.
 """
 
 from __future__ import annotations
@@ -91,12 +93,12 @@ class Problems:
     scale: np.ndarray  # (B,)
     R: np.ndarray  # (B, 3, 3)
     t: np.ndarray  # (B, 3)
+    outliers: np.ndarray  # (B, N) bool, the replaced points
 
     def first(self, count: int) -> Problems:
         """The first ``count`` problems."""
-        return Problems(
-            *(value[:count] for value in (self.src, self.dst, self.scale, self.R, self.t))
-        )
+        fields = (self.src, self.dst, self.scale, self.R, self.t, self.outliers)
+        return Problems(*(value[:count] for value in fields))
 
 
 @dataclass(frozen=True)
@@ -123,7 +125,7 @@ def make_problems(objects: int, points: int, outlier_ratio: float, seed: int) ->
     outliers = torch.rand(objects, points, generator=gen) < outlier_ratio
     box = OUTLIER_BOX * (torch.rand(dst.shape, generator=gen, dtype=torch.float64) - 0.5)
     dst = torch.where(outliers[..., None], t[:, None, :] + box, dst)
-    return Problems(src.numpy(), dst.numpy(), scale.numpy(), R.numpy(), t.numpy())
+    return Problems(src.numpy(), dst.numpy(), scale.numpy(), R.numpy(), t.numpy(), outliers.numpy())
 
 
 def _numpy_umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray] | None:
@@ -297,13 +299,23 @@ def comparison_rows(args: argparse.Namespace) -> list[list]:
                     device,
                     per_object_ms,
                     reference / per_object_ms,
-                    fits.hypotheses,
+                    "-" if math.isnan(fits.hypotheses) else fits.hypotheses,
                     rotation,
                     translation,
                     scale,
                     success,
                 ]
             )
+        # The floor the noise allows: Umeyama on exactly the true inliers (no timing).
+        floor = [
+            _numpy_umeyama(s[~o], d[~o])
+            for s, d, o in zip(problems.src, problems.dst, problems.outliers)
+        ]
+        scale, R, t = (np.array(v) for v in zip(*floor))
+        fits = Fits(scale, R, t, np.ones(objects, dtype=bool), math.nan)
+        rows.append(
+            [objects, "umeyama on the true inliers", "cpu", "-", "-", "-", *_errors(fits, problems)]
+        )
     return rows
 
 

@@ -26,6 +26,7 @@ time per cloud grows with the number of points and clouds.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -197,7 +198,7 @@ def comparison_rows(args: argparse.Namespace) -> list[list]:
                         str(device),
                         per_cloud_ms,
                         per_cloud_ms / reference,
-                        outcome.iterations,
+                        "-" if math.isnan(outcome.iterations) else outcome.iterations,
                         1000.0 * float(outcome.rmse.mean()),
                     ]
                 )

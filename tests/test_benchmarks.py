@@ -98,9 +98,11 @@ def test_quick_fitting_benchmark_reports_every_row_with_accurate_fits(results_di
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     expected = {(n, "numpy", "cpu") for n in (1, 8)} | {(n, "open3d", "cpu") for n in (1, 8)}
     expected |= {(n, "posenet", d) for n in (1, 8) for d in devices}
+    expected |= {(n, "umeyama on the true inliers", "cpu") for n in (1, 8)}
     assert {(r["objects"], r["implementation"], r["device"]) for r in rows} == expected
     for row in rows:
-        assert math.isfinite(row["ms/object"]) and row["ms/object"] > 0
+        timed = row["implementation"] != "umeyama on the true inliers"
+        assert not timed or (math.isfinite(row["ms/object"]) and row["ms/object"] > 0)
         if row["implementation"] != "open3d":
             # 2 mm noise, 30% gross outliers: the corrected RANSAC finds the pose.
             assert row["success %"] == 100.0
