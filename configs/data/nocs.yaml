@@ -32,7 +32,7 @@ augmentation:
   brightness: 0.3
   contrast: 0.3
   saturation: 0.3
-  hue: 0.05
+  hue: 0.0
   blur_probability: 0.2
   blur_sigma: [0.1, 1.0]
   noise_probability: 0.3

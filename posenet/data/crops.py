@@ -5,7 +5,8 @@ resized to a fixed size. During training the box is jittered ("dynamic zoom-in")
 moves by up to ``shift_jitter`` times the object box's width and height and its side scales by
 up to ``1 +- scale_jitter`` (0.25 and 0.25 in GDR-Net); at test time there is no jitter. The crop
 keeps its intrinsics (:func:`posenet.geometry.camera.crop_intrinsics`), so a pose recovered in the
-crop is a pose in the full camera and ``project_points(p, K_crop)`` lands on the crop's pixels.
+crop is a pose in the full camera and ``project_points(p, K_crop)`` lands on the crop's pixels
+(:func:`posenet.geometry.camera.crop_intrinsics`' convention).
 
 Convention:
     OpenCV pixel coordinates (the centre of pixel column i is at u = i). BOP-style boxes
@@ -23,7 +24,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from posenet.geometry.camera import crop_intrinsics, crop_transform
 
 __all__ = ["CropBox", "object_crop_box", "jitter_crop_box", "warp_crop"]
 
@@ -47,9 +47,20 @@ class CropBox:
         half = 0.5 * self.size
         return np.array([u - half, v - half, u + half, v + half], dtype=np.float64)
 
+    def transform(self, output_size: int) -> np.ndarray:
+        """The pixel map (3, 3) from the full image to this crop resized to ``output_size``.
+
+        The map of :func:`posenet.geometry.camera.crop_transform` (``u' = s (u - x0) - 0.5``),
+        computed in numpy: the torch path costs more than the warp itself at crop sizes.
+        """
+        x0, y0, x1, _ = self.corners
+        scale = output_size / (x1 - x0)
+        return np.array([[scale, 0.0, -scale * x0 - 0.5], [0.0, scale, -scale * y0 - 0.5], [0.0, 0.0, 1.0]])
+
     def intrinsics(self, K: np.ndarray, output_size: int) -> np.ndarray:
-        """The intrinsics (3, 3) of this crop resized to ``output_size`` x ``output_size``."""
-        return np.asarray(crop_intrinsics(np.asarray(K, dtype=np.float64), self.corners, (output_size, output_size)))
+        """The intrinsics (3, 3) of this crop resized to ``output_size`` x ``output_size``, as
+        :func:`posenet.geometry.camera.crop_intrinsics` gives them."""
+        return self.transform(output_size) @ np.asarray(K, dtype=np.float64)
 
 
 def object_crop_box(bbox: Sequence[float], padding: float = 1.5, min_size: float = 8.0) -> CropBox:
@@ -126,12 +137,16 @@ def warp_crop(
         raise ValueError(f"image: expected shape (H, W) or (H, W, C), got {image.shape}")
     if output_size < 1:
         raise ValueError(f"output_size: expected a positive size, got {output_size}")
-    matrix = np.asarray(crop_transform(box.corners, (output_size, output_size)))
+    matrix = box.transform(output_size)
     if source_box is not None:
         if image.shape[0] != image.shape[1]:
             raise ValueError(f"image: a crop of source_box must be square, got shape {image.shape}")
-        to_source = np.asarray(crop_transform(source_box.corners, image.shape[:2]))
-        matrix = matrix @ np.linalg.inv(to_source)
+        # The region's map is a scale s and a shift c: its inverse is 1 / s and -c / s (a
+        # general 3x3 inverse would cost more than the warp).
+        to_source = source_box.transform(image.shape[0])
+        inverse = np.diag([1.0 / to_source[0, 0], 1.0 / to_source[1, 1], 1.0])
+        inverse[:2, 2] = -to_source[:2, 2] / np.diag(to_source)[:2]
+        matrix = matrix @ inverse
     flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
     crop = cv2.warpAffine(
         image, matrix[:2], (output_size, output_size), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0

@@ -95,3 +95,12 @@ def test_outside_pixels_are_zero_and_channels_are_kept():
     assert single.shape == (6, 6, 1)
     with pytest.raises(ValueError, match="source_box"):
         warp_crop(np.zeros((10, 12), dtype=np.uint8), CropBox((5.0, 5.0), 4.0), 6, True, source_box=CropBox((5.0, 5.0), 4.0))
+
+
+def test_crop_maps_are_the_camera_modules():
+    from posenet.geometry.camera import crop_intrinsics, crop_transform
+
+    box = CropBox(center=(123.4, 77.7), size=91.3)
+    for size in (32, 64):
+        np.testing.assert_allclose(box.transform(size), crop_transform(box.corners, (size, size)), atol=1e-12)
+        np.testing.assert_allclose(box.intrinsics(K, size), crop_intrinsics(K, box.corners, (size, size)), atol=1e-9)
