@@ -7,7 +7,10 @@ either a torch implementation, batched over many clouds at once (``backend="torc
 
 Each iteration pairs every source point with its nearest target point (a KD-tree per target on
 the CPU, chunked brute force on GPUs, see :mod:`posenet.geometry.neighbors`), drops pairs farther
-apart than ``max_correspondence_distance`` and solves for an update of the transform:
+apart than ``max_correspondence_distance`` and solves for an update of the transform. On the CPU
+the search is tracked across iterations: a source point whose pair is proven unchanged (it moved
+by less than half the gap to its second-nearest target point) is not searched again, which makes
+the iterations near convergence almost free of search.
 
 - ``point_to_point``: the rigid transform minimising ``sum |R p + t - q|^2`` (Kabsch, Besl and
   McKay 1992), in closed form by SVD.
@@ -329,12 +332,14 @@ def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
 def _point_to_plane_update(
     moved: Tensor, matched: Tensor, normals: Tensor, weights: Tensor
 ) -> Tensor:
-    residual = ((moved - matched) * normals).sum(-1)
-    jacobian = torch.cat([torch.linalg.cross(moved, normals, dim=-1), normals], dim=-1)
-    weighted = jacobian * weights.unsqueeze(-1)
-    hessian = weighted.transpose(-1, -2) @ jacobian
-    gradient = (weighted * residual.unsqueeze(-1)).sum(-2)
-    return _rigid_from_twist(_solve_twist(hessian, gradient))
+    # Per pair the Jacobian row [p x n, n] and the residual (p - q) . n side by side: one
+    # product then gives the normal equations (6x6) and the gradient (last column) together.
+    system = moved.new_empty((*moved.shape[:-1], 7))
+    torch.linalg.cross(moved, normals, dim=-1, out=system[..., :3])
+    system[..., 3:6] = normals
+    torch.sum((moved - matched) * normals, dim=-1, out=system[..., 6])
+    products = (system * weights.unsqueeze(-1)).transpose(-1, -2) @ system
+    return _rigid_from_twist(_solve_twist(products[..., :6, :6], products[..., :6, 6]))
 
 
 def _plane_to_plane_update(
@@ -416,7 +421,9 @@ def _icp_torch(
     def pair(clouds: Tensor, transform: Tensor, typical_distance: Tensor | None = None) -> _Pairing:
         points = source if clouds.numel() == batch else source.index_select(0, clouds)
         moved = _transform_points(transform.to(source.dtype), points)
-        distance, index = search.query(moved, problem.max_distance, clouds, typical_distance)
+        distance, index = search.query(
+            moved, problem.max_distance, clouds, typical_distance, track=True
+        )
         kept = (index >= 0) & source_valid[clouds]
         pairs = kept.sum(-1)
         squared = torch.where(kept, distance.to(accumulate) ** 2, 0.0).sum(-1)

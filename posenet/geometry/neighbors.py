@@ -24,6 +24,7 @@ Convention:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -41,6 +42,9 @@ __all__ = [
 
 DEFAULT_CHUNK_ELEMENTS = 2**24
 NEIGHBOR_SEARCH_METHODS = ("auto", "kdtree", "brute_force")
+# Tracking searches two neighbours per stale query (about 15% more than one) plus bookkeeping:
+# above this share of stale queries a plain search is cheaper.
+_TRACK_STALE_SHARE = 0.5
 
 
 def resolve_neighbor_search(method: str, device: torch.device) -> str:
@@ -107,6 +111,55 @@ def _ranking_distances(queries: Tensor, points: Tensor, point_norms: Tensor) -> 
     return point_norms.unsqueeze(-2) - 2.0 * queries @ points.transpose(-1, -2)
 
 
+@dataclass
+class _Track:
+    """What the last searches of one cloud's tracked queries proved (see ``query(track=True)``).
+
+    ``nearest`` is -1 where unknown (nothing within the max distance, or not searched with two
+    neighbours); ``margin`` is half the gap between the nearest and any other target point, at
+    the ``reference`` positions. ``plain_calls`` counts the calls left to search plainly since
+    tracking did not pay, ``backoff`` how many the last back-off lasted.
+    """
+
+    reference: np.ndarray  # (N, 3)
+    nearest: np.ndarray  # (N,) tree indices
+    margin: np.ndarray  # (N,)
+    plain_calls: int = 0
+    backoff: int = 0
+
+    def forget(self) -> None:
+        self.nearest[:] = -1
+
+
+def _search(
+    tree: cKDTree, points: np.ndarray, k: int, bound: float, max_distance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` nearest tree points within ``max_distance``, searched within ``bound`` first.
+
+    Returns distances and tree indices, (N,) for k = 1 and (N, k) otherwise; missing neighbours
+    have index ``tree.n`` and distance inf (cKDTree's convention). A first neighbour found within
+    the tighter bound is the nearest overall; only the queries without one are searched again.
+    """
+    workers = torch.get_num_threads()
+    distance, index = tree.query(points, k=k, distance_upper_bound=bound, workers=workers)
+    if bound < max_distance:
+        first = index if k == 1 else index[:, 0]
+        retry = np.flatnonzero(first >= tree.n)
+        if len(retry):
+            distance[retry], index[retry] = tree.query(
+                points[retry], k=k, distance_upper_bound=max_distance, workers=workers
+            )
+    return distance, index
+
+
+def _plain_nearest(
+    tree: cKDTree, points: np.ndarray, bound: float, max_distance: float
+) -> np.ndarray:
+    """Tree indices (N,) of the nearest point within ``max_distance``, -1 where none."""
+    _, found = _search(tree, points, 1, bound, max_distance)
+    return np.where(found < tree.n, found, -1)
+
+
 class NearestNeighbors:
     """Nearest neighbour in each of a batch of target clouds, built once and queried many times.
 
@@ -147,6 +200,7 @@ class NearestNeighbors:
                 else None
                 for cloud, keep in zip(points_np, self._valid_indices)
             ]
+            self._tracks: dict[int, _Track] = {}
         else:
             self._centre, self._centred, self._norms = _centred(points, self.valid)
 
@@ -156,6 +210,7 @@ class NearestNeighbors:
         max_distance: float = math.inf,
         clouds: Tensor | None = None,
         typical_distance: Tensor | None = None,
+        track: bool = False,
     ) -> tuple[Tensor, Tensor]:
         """The nearest target point of every query point, in the query's own cloud.
 
@@ -168,6 +223,12 @@ class NearestNeighbors:
                 without a neighbour within ``max_distance``: the same result, and faster when
                 the guess holds for most queries, as a tight bound prunes most of the tree (ICP
                 passes twice the previous iteration's rmse). Ignored by the brute force.
+            track: the queries of each cloud are the same points as at the cloud's previous
+                tracked query, moved (ICP's source under the next transform). The KD-tree then
+                searches again only the points that moved by at least half the gap between
+                their nearest and second-nearest target point at their last search: for the
+                others, the nearest point cannot have changed (triangle inequality). The same
+                result, and near convergence almost no search. Ignored by the brute force.
 
         Returns:
             - distance: Euclidean distance to the neighbour, shape (B', N), inf where missing.
@@ -183,7 +244,7 @@ class NearestNeighbors:
                 f"queries: expected shape ({cloud_ids.numel()}, N, 3), got {tuple(queries.shape)}"
             )
         if self.method == "kdtree":
-            return self._query_kdtree(queries, max_distance, cloud_ids, typical_distance)
+            return self._query_kdtree(queries, max_distance, cloud_ids, typical_distance, track)
         index = self._query_brute_force(queries, cloud_ids)
         targets = self.points[cloud_ids.unsqueeze(-1), index.clamp(min=0)]
         distance = torch.linalg.vector_norm(queries - targets, dim=-1)
@@ -196,6 +257,7 @@ class NearestNeighbors:
         max_distance: float,
         clouds: Tensor,
         typical_distance: Tensor | None,
+        track: bool,
     ) -> tuple[Tensor, Tensor]:
         queries_np = queries.detach().cpu().double().numpy()
         guesses = (
@@ -205,23 +267,21 @@ class NearestNeighbors:
         )
         distance = np.full(queries.shape[:2], np.inf)
         index = np.full(queries.shape[:2], -1, dtype=np.int64)
-        workers = torch.get_num_threads()
         for row, (cloud, guess) in enumerate(zip(clouds.tolist(), guesses)):
             tree = self._trees[cloud]
             if tree is None:
                 continue
             points = queries_np[row]
             bound = guess if 0.0 < guess < max_distance else max_distance
-            found_distance, found = tree.query(
-                points, k=1, distance_upper_bound=bound, workers=workers
-            )
-            # A neighbour found within the tighter bound is the nearest overall; only the
-            # others need the full search.
-            retry = np.flatnonzero(found >= tree.n) if bound < max_distance else ()
-            if len(retry):
-                found_distance[retry], found[retry] = tree.query(
-                    points[retry], k=1, distance_upper_bound=max_distance, workers=workers
-                )
+            if track:
+                nearest = self._tracked_nearest(cloud, tree, points, bound, max_distance)
+                found_distance = np.full(len(points), np.inf)
+                hit = np.flatnonzero(nearest >= 0)
+                found_distance[hit] = np.linalg.norm(points[hit] - tree.data[nearest[hit]], axis=-1)
+                hit = found_distance < max_distance  # cKDTree's bound is strict too
+                found = np.where(hit, nearest, tree.n)
+            else:
+                found_distance, found = _search(tree, points, 1, bound, max_distance)
             hit = found < tree.n
             index[row, hit] = self._valid_indices[cloud][found[hit]]
             distance[row, hit] = found_distance[hit]
@@ -229,6 +289,48 @@ class NearestNeighbors:
             torch.from_numpy(distance).to(device=queries.device, dtype=queries.dtype),
             torch.from_numpy(index).to(queries.device),
         )
+
+    def _tracked_nearest(
+        self, cloud: int, tree: cKDTree, points: np.ndarray, bound: float, max_distance: float
+    ) -> np.ndarray:
+        """Tree indices (N,) of the nearest point of each query, -1 where none is within
+        ``max_distance``, searching only the queries whose last search no longer proves it.
+
+        A tracked search costs two neighbours per query; when most queries move too far between
+        calls for it to pay (point-to-point ICP converges slowly), the following calls search
+        plainly for one neighbour, for twice as many calls each time, before trying again.
+        """
+        track = self._tracks.get(cloud)
+        if track is None or track.reference.shape != points.shape:
+            track = _Track(
+                points.copy(), np.full(len(points), -1, dtype=np.int64), np.zeros(len(points))
+            )
+            self._tracks[cloud] = track
+        if track.plain_calls > 0:
+            track.plain_calls -= 1
+            return _plain_nearest(tree, points, bound, max_distance)
+        moved = np.linalg.norm(points - track.reference, axis=-1)
+        known = track.nearest >= 0
+        stale = np.flatnonzero(~known | ~(moved < track.margin))
+        if known.any() and len(stale) > _TRACK_STALE_SHARE * len(points):
+            track.backoff = max(1, 2 * track.backoff)
+            track.plain_calls = track.backoff - 1
+            track.forget()
+            return _plain_nearest(tree, points, bound, max_distance)
+        if known.any():
+            track.backoff = 0
+        if len(stale) == 0:
+            return track.nearest
+        found_distance, found = _search(tree, points[stale], 2, bound, max_distance)
+        first = found[:, 0] < tree.n
+        # Every other point is at least the second distance away, or the search bound when
+        # no second point was found within it.
+        bounds = np.where(found_distance[:, 0] < bound, bound, max_distance)
+        second = np.where(found[:, 1] < tree.n, found_distance[:, 1], bounds)
+        track.reference[stale] = points[stale]
+        track.nearest[stale] = np.where(first, found[:, 0], -1)
+        track.margin[stale] = np.where(first, 0.5 * (second - found_distance[:, 0]), 0.0)
+        return track.nearest
 
     def _query_brute_force(self, queries: Tensor, clouds: Tensor) -> Tensor:
         centred = queries - self._centre[clouds]

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from posenet.geometry import neighbors
 from posenet.geometry.neighbors import (
     NEIGHBOR_SEARCH_METHODS,
     NearestNeighbors,
@@ -159,3 +160,43 @@ def test_typical_distance_guess_never_changes_the_result(engine):
             distance[b].numpy(), np.where(within, pairwise.min(-1), np.inf), rtol=1e-12
         )
     assert 0.2 < float((index[0] >= 0).double().mean()) < 1.0
+
+
+def test_tracked_queries_of_moving_points_equal_fresh_searches(monkeypatch):
+    generator = torch.Generator().manual_seed(12)
+    targets = torch.rand(2, 400, 3, generator=generator, dtype=torch.float64)
+    mask = torch.rand(2, 400, generator=generator) > 0.2
+    noise = torch.randn(2, 300, 3, generator=generator, dtype=torch.float64)
+    queries = targets[:, :300] + 0.003 * noise
+    max_distance = 0.08
+    search = NearestNeighbors(targets, mask, "kdtree")
+    searches = []
+    search_tree = neighbors._search
+
+    def counted(tree, points, k, *bounds):
+        searches.append((k, len(points)))
+        return search_tree(tree, points, k, *bounds)
+
+    monkeypatch.setattr(neighbors, "_search", counted)
+    # Large steps (every query stale: a plain search while backing off), steps shrinking to
+    # 1e-7 (almost every neighbour proven unchanged), a large step again; one call skips cloud 0.
+    steps = [0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-5, 1e-5, 1e-6, 1e-7, 1e-7, 1e-2, 1e-6]
+    for step_number, step in enumerate(steps):
+        noise = torch.randn(queries.shape, generator=generator, dtype=torch.float64)
+        queries = queries + step * noise
+        clouds = torch.tensor([1]) if step_number == 6 else torch.tensor([0, 1])
+        distance, index = search.query(queries[clouds], max_distance, clouds, track=True)
+        for row, b in enumerate(clouds.tolist()):
+            valid = np.flatnonzero(mask[b].numpy())
+            pairwise = _pairwise(queries[b].numpy(), targets[b].numpy()[valid])
+            within = pairwise.min(-1) < max_distance
+            expected = np.where(within, valid[pairwise.argmin(-1)], -1)
+            np.testing.assert_array_equal(index[row].numpy(), expected, err_msg=f"step {step}")
+            np.testing.assert_allclose(
+                distance[row].numpy(), np.where(within, pairwise.min(-1), np.inf), rtol=1e-12
+            )
+    # Every kind of call happened: full two-neighbour searches, a plain one-neighbour search
+    # while backing off, and searches of the few stale queries (those without a neighbour
+    # within the max distance are searched every time).
+    assert (1, 300) in searches and (2, 300) in searches
+    assert sum(k == 2 and n < 50 for k, n in searches) >= 10
