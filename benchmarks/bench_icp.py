@@ -5,15 +5,16 @@ point-to-plane.
         [--repeats 5] [--threads 1] [--scaling-points 2500 10000 40000]
         [--scaling-clouds 1 8] [--devices cpu cuda]
 
-Each problem refines a partial-free model fit: the target is ``--points`` points sampled on the
-surface of a procedural mug (about 11 cm across) with the exact mesh normals, the source an
+Each problem refines a pose of a whole object model: the target is ``--points`` points sampled on
+the surface of a procedural mug (about 11 cm across) with the exact mesh normals, the source an
 independent sample of the same surface moved by a random rigid motion of 8 degrees and 1.5 cm
 with 1 mm of noise; ICP starts at the identity with a 5 cm correspondence distance. Both sides run
 exactly ``--iterations`` iterations (convergence thresholds of 0) on the same points and target
 normals:
 
 - posenet: :func:`posenet.geometry.icp.icp`, all clouds in one call (a KD-tree per cloud on the
-  CPU, brute-force neighbours on a GPU), float32;
+  CPU, searched again only where a pair may have changed; brute-force neighbours on a GPU),
+  float32;
 - open3d: ``open3d.pipelines.registration.registration_icp`` called directly, once per cloud, in
   float64 (its KD-tree build and the point cloud conversions included, as posenet's).
 
