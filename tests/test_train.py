@@ -109,6 +109,12 @@ def test_a_missing_dataset_that_cannot_be_generated_names_the_path(train_module,
         train_module.train(cfg)
 
 
+def test_a_missing_checkpoint_names_the_path(train_module, tmp_path):
+    cfg = compose_train_config(["experiment=rotation_sanity", f"ckpt_path={tmp_path / 'gone.ckpt'}"], tmp_path)
+    with pytest.raises(ValueError, match="gone.ckpt"):
+        train_module.train(cfg)
+
+
 def _sanity(tmp_path: Path, name: str, *extra: str):
     overrides = [
         "experiment=rotation_sanity", "trainer.max_steps=6", "trainer.val_check_interval=3",

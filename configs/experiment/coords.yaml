@@ -8,8 +8,8 @@ defaults:
 name: coords
 
 trainer:
-  max_steps: 3000
-  val_check_interval: 1000
+  max_steps: 2000
+  val_check_interval: 500
   check_val_every_n_epoch: null
   log_every_n_steps: 50
 

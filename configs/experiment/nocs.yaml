@@ -1,8 +1,8 @@
 # @package _global_
 # Category-level NOCS maps on the synthetic tabletop dataset: python train.py experiment=nocs
-# Sized for 2 CPU cores (at most 30 minutes including generating data/nocs on first use). For a
-# GPU: trainer=gpu data.crop.crop_size=128 data.batch_size=128 model.encoder=resnet34
-# trainer.max_steps=40000 data.sources.synthetic.generate.num_scenes=20000 (see README).
+# Sized for 2 CPU cores: 2,000 steps of 64 crops (128k samples) of the 1,000-scene dataset
+# generated into data/nocs on first use, one torch thread plus one loader process. Full scale on
+# GPUs: experiment=nocs_gpu.
 defaults:
   - override /data: nocs
   - override /model: nocs
@@ -10,8 +10,8 @@ defaults:
 name: nocs
 
 trainer:
-  max_steps: 3000
-  val_check_interval: 1000
+  max_steps: 2000
+  val_check_interval: 500
   check_val_every_n_epoch: null
   log_every_n_steps: 50
 

@@ -13,12 +13,16 @@ defaults:
 
 name: rotation_pose
 
+# The small encoder (a strided conv pyramid, global pooling) trains about twice as fast as a
+# ResNet-18 on 64 px crops; every representation gets the same one.
 model:
   loss: chordal
+  encoder: small
+  base_channels: 16
 
 trainer:
-  max_steps: 2000
-  val_check_interval: 1000
+  max_steps: 1500
+  val_check_interval: 500
   check_val_every_n_epoch: null
   log_every_n_steps: 50
 

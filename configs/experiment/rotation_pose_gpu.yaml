@@ -1,6 +1,6 @@
 # @package _global_
-# The rotation_pose ablation at full scale on one GPU: 20,000 scenes, 128 px crops, 30,000 steps
-# of 128 crops per run, 8 loader workers:
+# The rotation_pose ablation at full scale on one GPU: 20,000 scenes, 128 px crops, a ResNet-34,
+# 30,000 steps of 128 crops per run, 8 loader workers:
 #   python train.py -m experiment=rotation_pose_gpu \
 #     model.rotation=euler,axis_angle,quaternion,rot6d,rot9d seed=0,1,2
 defaults:
@@ -22,6 +22,9 @@ data:
   batch_size: 128
   eval_batch_size: 256
   num_workers: 8
+
+model:
+  encoder: resnet34
 
 trainer:
   max_steps: 30000
