@@ -248,6 +248,8 @@ def run_inference(
         items = (crops[k] for k in range(len(crops)))
         return [crop_item for crop_item in items if int(crop_item["instance_id"]) in targets]
 
+    # One crop dataset per image: its per-dataset log line would repeat for every image.
+    logging.getLogger("posenet.data.crop_dataset").setLevel(logging.WARNING)
     images, estimates, records, rgb = [], [], [], {}
     warm = False
     for index in tqdm(range(count), desc="evaluating", unit="image", disable=not cfg.progress):
