@@ -6,9 +6,10 @@ its labels at the reduced label resolution ``crop_size // label_stride`` (the ou
 of the dense models) and everything needed to recover and score a pose in the full camera.
 
 Loading a 640x480 scene for each crop would spend most of a CPU's time decoding pixels that the
-crop throws away. The dataset therefore reads each scene once, when it is first used, and keeps
-for each object only a region around it, large enough to hold every jittered crop, at the
-resolution the crops need. Crops are then warped out of these regions: the region's pixel map
+crop throws away. By default (``cache=True``) the dataset therefore reads each scene once, when
+it is first used, and keeps for each object only a region around it, large enough to hold every
+jittered crop, at the resolution the crops need; ``cache=False`` builds the region from the scene
+for every item instead (large datasets, many loader workers). Crops are then warped out of these regions: the region's pixel map
 composed with the crop's (both from :func:`posenet.geometry.camera.crop_transform`) keeps every
 crop exactly consistent with its intrinsics.
 
@@ -55,6 +56,7 @@ from torch.utils.data import Dataset, default_collate
 from posenet.assets.categories import category_id
 from posenet.data.augmentation import ColorAugmentation
 from posenet.data.crops import CropBox, jitter_crop_box, object_crop_box, warp_crop
+from posenet.data.scene_format import read_scene_meta, scene_dir
 from posenet.geometry.camera import depth_to_point_map
 from posenet.geometry.symmetry import Symmetry
 
@@ -105,6 +107,9 @@ class ObjectCropDataset(Dataset):
         model_points: points sampled on each model (for the point matching loss).
         symmetry_steps: steps of a continuous symmetry in the loss transforms (6 as NOCS).
         labels: keep mask, coordinates and camera points (dense models); False for RGB only.
+        cache: read every scene once and keep each object's region in memory (about 170 KB per
+            object at 64 px); False reads the object's scene for every item, for datasets too
+            large to keep (the GPU configurations), at the cost of a scene load per item.
     """
 
     def __init__(
@@ -123,6 +128,7 @@ class ObjectCropDataset(Dataset):
         model_points: int = 512,
         symmetry_steps: int = 6,
         labels: bool = True,
+        cache: bool = True,
     ) -> None:
         if classes not in CLASS_KEYS:
             raise ValueError(f"classes: unknown kind {classes!r}; expected one of {list(CLASS_KEYS)}")
@@ -155,24 +161,62 @@ class ObjectCropDataset(Dataset):
         self.model_points = int(model_points)
         self.symmetry_steps = int(symmetry_steps)
         self.labels = bool(labels)
+        self.cache = bool(cache)
+        self._index: list[tuple[int, int]] | None = None
         self._regions: list[_Region] | None = None
         self._points_cache: dict[int, Tensor] = {}
 
     # ------------------------------------------------------------------ building
+    def _keep(self, obj: dict) -> bool:
+        _, _, w, h = (float(v) for v in obj["bbox_visib"])
+        return (
+            float(obj.get("visib_fract", 1.0)) >= self.min_visible_fraction
+            and w > 0 and h > 0 and max(w, h) >= self.min_box_size
+        )
+
+    def _scene_objects(self, index: int) -> list[dict]:
+        # A native dataset's meta.json lists the objects without decoding any pixel.
+        if getattr(self.scenes, "layout", None) == "native":
+            directory = scene_dir(self.scenes.root, self.scenes.scene_ids[index])
+            return read_scene_meta(directory)["objects"]
+        return self.scenes[index]["objects"]
+
+    @property
+    def index(self) -> list[tuple[int, int]]:
+        """``(scene index, instance_id)`` of every item, in order."""
+        if self._index is None:
+            start = time.perf_counter()
+            if self.cache:
+                self._regions = []
+                self._index = []
+                for scene in range(len(self.scenes)):
+                    for instance_id, region in self._scene_regions(scene):
+                        self._index.append((scene, instance_id))
+                        self._regions.append(region)
+            else:
+                self._index = [
+                    (scene, int(obj["instance_id"]))
+                    for scene in range(len(self.scenes))
+                    for obj in self._scene_objects(scene)
+                    if self._keep(obj)
+                ]
+            log.info(
+                "crops: %d objects from %d scenes of %s in %.1f s (%s)",
+                len(self._index), len(self.scenes), getattr(self.scenes, "root", "memory"),
+                time.perf_counter() - start, "regions cached" if self.cache else "read per item",
+            )
+        return self._index
+
     @property
     def regions(self) -> list[_Region]:
-        """The kept region of every item, read from the scenes on first use."""
-        if self._regions is None:
-            start = time.perf_counter()
-            self._regions = [region for index in range(len(self.scenes)) for region in self._scene_regions(index)]
-            log.info(
-                "crops: %d objects from %d scenes of %s in %.1f s",
-                len(self._regions), len(self.scenes), getattr(self.scenes, "root", "memory"), time.perf_counter() - start,
-            )
+        """The kept region of every item (``cache=True``), read from the scenes on first use."""
+        if not self.cache:
+            raise ValueError("cache: regions are kept only with cache=True")
+        self.index
         return self._regions
 
     def __len__(self) -> int:
-        return len(self.regions)
+        return len(self.index)
 
     def _class_index(self, obj: dict) -> int:
         if self.classes == "category":
@@ -193,18 +237,19 @@ class ObjectCropDataset(Dataset):
         density = 1.0 / (nominal.size * (1.0 - self.scale_jitter))
         return box, max(8, int(np.ceil(side * density * self.crop_size))), max(4, int(np.ceil(side * density * self.label_size)))
 
-    def _scene_regions(self, index: int) -> list[_Region]:
+    def _scene_regions(self, index: int, instance_id: int | None = None) -> list[tuple[int, _Region]]:
+        """The regions of the kept objects of scene ``index`` (or of one instance)."""
         item = self.scenes[index]
         K = np.asarray(item["K"], dtype=np.float64)
         mask_image = np.asarray(item["mask"])
         points_image = None
         regions = []
         for obj in item["objects"]:
+            if instance_id is not None and int(obj["instance_id"]) != instance_id:
+                continue
+            if not self._keep(obj):
+                continue
             bbox = tuple(float(v) for v in obj["bbox_visib"])
-            if float(obj.get("visib_fract", 1.0)) < self.min_visible_fraction:
-                continue
-            if bbox[2] <= 0 or bbox[3] <= 0 or max(bbox[2], bbox[3]) < self.min_box_size:
-                continue
             nominal = object_crop_box(bbox, self.padding)
             box, rgb_size, label_size = self._region_sizes(nominal, bbox)
             mask = coords = points = None
@@ -217,7 +262,7 @@ class ObjectCropDataset(Dataset):
                 points = warp_crop(points_image, box, label_size, nearest=True)
             rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
             target = self._target(obj, K, int(item.get("scene_id", index)))
-            regions.append(_Region(box, nominal, bbox, rgb, mask, coords, points, target))
+            regions.append((int(obj["instance_id"]), _Region(box, nominal, bbox, rgb, mask, coords, points, target)))
         return regions
 
     def _target(self, obj: dict, K: np.ndarray, scene_id: int) -> dict[str, Tensor]:
@@ -253,10 +298,14 @@ class ObjectCropDataset(Dataset):
     # ------------------------------------------------------------------ items
     def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Tensor]:
         index, seed = (key, None) if isinstance(key, (int, np.integer)) else (int(key[0]), int(key[1]))
-        regions = self.regions
-        if not 0 <= index < len(regions):
-            raise IndexError(f"index: expected 0 <= index < {len(regions)}, got {index}")
-        region = regions[index]
+        entries = self.index
+        if not 0 <= index < len(entries):
+            raise IndexError(f"index: expected 0 <= index < {len(entries)}, got {index}")
+        if self.cache:
+            region = self._regions[index]
+        else:
+            scene, instance_id = entries[index]
+            region = self._scene_regions(scene, instance_id)[0][1]
         box = region.nominal
         if seed is not None:
             box = jitter_crop_box(box, region.bbox, _seeded_rng(seed, index), self.scale_jitter, self.shift_jitter)

@@ -1,20 +1,42 @@
-"""Checkpointing that keeps ``checkpoints/last.ckpt`` at the latest training state.
+"""Checkpointing that keeps ``checkpoints/last.ckpt`` at the latest training state, intact.
 
 Lightning's ModelCheckpoint writes ``last.ckpt`` only when it saves a regular checkpoint (at a
 validation, for a monitored metric) and at the end of training only if it never wrote one. A run
 stopped at ``max_steps`` between two validations, or killed, would resume from the last
 validation instead of where it stopped. :class:`LastStepCheckpoint` also writes ``last.ckpt``
 every ``last_every_n_train_steps`` steps and at the end of training.
+
+Lightning writes a checkpoint file in place, so a run killed while writing leaves a truncated
+file. :class:`AtomicCheckpointIO` (a trainer plugin) writes to a temporary name in the same
+directory and renames it, so a checkpoint on disk is always complete.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import os
+from pathlib import Path
+
 import lightning.pytorch as pl
 from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-__all__ = ["LastStepCheckpoint"]
+__all__ = ["AtomicCheckpointIO", "LastStepCheckpoint"]
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """TorchCheckpointIO that writes each checkpoint to a temporary file, then renames it."""
+
+    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike, storage_options: Any = None) -> None:
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            super().save_checkpoint(checkpoint, tmp, storage_options)
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
 
 class LastStepCheckpoint(ModelCheckpoint):

@@ -99,3 +99,16 @@ def test_mug_without_visible_handle_is_scored_as_symmetric(fake_scenes):
     torch.testing.assert_close(item["symmetry_axis"], torch.tensor([0.0, 1.0, 0.0]))
     assert item["symmetry_transforms"].shape == (1, 4, 4)  # the loss keeps the mug asymmetric
     assert item["class_index"].item() == 5  # mug, category id 6
+
+
+@pytest.mark.parametrize("key", [1, (4, 17)])
+def test_uncached_items_equal_cached_ones(fake_scenes, key):
+    cached = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation())
+    uncached = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation(), cache=False)
+    assert uncached.index == cached.index
+    a, b = cached[key], uncached[key]
+    assert a.keys() == b.keys()
+    for name in a:
+        torch.testing.assert_close(a[name], b[name])
+    with pytest.raises(ValueError, match="cache"):
+        uncached.regions

@@ -79,6 +79,17 @@ def test_category_level_splits_hold_out_instances(tiny_datasets):
 
 
 @pytest.mark.xdist_group("tiny_datasets")
+def test_uncached_crops_index_native_scenes_from_their_meta(tiny_datasets):
+    from posenet.data.crop_dataset import ObjectCropDataset
+
+    scenes = SceneDataset(tiny_datasets["nocs"], split="train")
+    options = {"crop_size": 32, "min_box_size": 4, "min_visible_fraction": 0.05, "model_points": 8}
+    cached, uncached = ObjectCropDataset(scenes, **options), ObjectCropDataset(scenes, cache=False, **options)
+    assert uncached.index == cached.index and len(cached) > 0
+    torch.testing.assert_close(uncached[0]["coords"], cached[0]["coords"])
+
+
+@pytest.mark.xdist_group("tiny_datasets")
 def test_cotraining_draws_each_source_at_its_ratio(tiny_datasets):
     root = str(tiny_datasets["instance"])
     sources = {"synthetic": {"root": root, "ratio": 3.0}, "real": {"root": root, "ratio": 1.0, "splits": {"val": None, "test": None}}}
