@@ -200,6 +200,7 @@ def _object_estimate(image, crop: Mapping[str, Any], estimate, level: str, secon
         size=estimate.size,
         success=estimate.success,
         time=seconds,
+        scale=estimate.scale if level == "category" else 1.0,
     )
 
 

@@ -31,6 +31,7 @@ Convention:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -222,6 +223,9 @@ class ObjectEstimate:
         size: box side lengths, metres, (3,) (category level; NaN when unknown).
         success: False for a failed fit, which is never matched.
         time: seconds spent on the image, or -1 when unknown.
+        scale: the fitted NOCS scale (box diagonal, metres) at category level, NaN when unknown
+            (results files carry the box size only: :attr:`nocs_scale` falls back to its
+            diagonal).
     """
 
     image_id: str
@@ -232,6 +236,12 @@ class ObjectEstimate:
     size: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     success: bool = True
     time: float = -1.0
+    scale: float = math.nan
+
+    @property
+    def nocs_scale(self) -> float:
+        """The NOCS scale: the fitted one, or the diagonal of the estimated box."""
+        return float(self.scale) if math.isfinite(self.scale) else float(np.linalg.norm(self.size))
 
 
 def _target_key(target: TargetObject, level: str) -> int:

@@ -226,7 +226,7 @@ def score_grasps(
         grasps = ranked[shape.obj_id, on_table]
         if len(grasps) == 0:
             continue
-        scale = float(np.linalg.norm(estimate.size)) if level == "category" else 1.0
+        scale = estimate.nocs_scale if level == "category" else 1.0
         start = timer()
         planned, fits = plan_grasps(
             grasps, estimate.R, estimate.t, scale=scale, level=level, shape=shape

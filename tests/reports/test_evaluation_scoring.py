@@ -207,3 +207,9 @@ def test_scoring_refuses_what_it_cannot_score():
         score_categories([_image([_target(1, np.eye(3), [0, 0, 1.0])])], [])
     with pytest.raises(ValueError, match="level"):
         associate([], [], "scene")
+
+
+def test_nocs_scale_is_the_fitted_one_or_the_box_diagonal():
+    box = np.array([0.3, 0.4, 1.2])
+    assert ObjectEstimate("0", 5, 1.0, size=box).nocs_scale == pytest.approx(1.3)
+    assert ObjectEstimate("0", 5, 1.0, size=box, scale=1.25).nocs_scale == 1.25
