@@ -32,7 +32,7 @@ import json
 import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import hydra
 import numpy as np
@@ -500,6 +500,88 @@ def _qualitative(
 
 
 # ------------------------------------------------------------------------------------ main
+class _Estimated(NamedTuple):
+    """What either mode hands to scoring: the images, their estimates and how they were made."""
+
+    level: str
+    root: Path
+    scenes: Any
+    images: list
+    estimates: list
+    rgb: dict[int, np.ndarray]
+    source: str
+    timing: dict[str, Any] | None
+
+
+def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _Estimated:
+    from posenet.reports.evaluation_report import json_ready, qualitative_image_indices
+    from posenet.reports.run_files import load_run_config, write_atomic
+
+    ckpt = Path(str(cfg.ckpt_path))
+    if not ckpt.is_file():
+        raise ValueError(f"ckpt_path: no checkpoint at {ckpt}")
+    run_config = find_run_config(ckpt, cfg.run_config)
+    run = load_run_config(run_config)
+    device = _device(str(cfg.device))
+    model = load_model(run, ckpt, device)
+    root = (
+        Path(str(cfg.data.root))
+        if cfg.data.root
+        else Path(str(_run_source(run, settings["split"])["root"]))
+    )
+    scenes, count = _scenes(root, settings["split"], cfg.data.limit)
+    keep = qualitative_image_indices(int(cfg.num_qualitative), count)
+    images, estimates, records, rgb, estimator = run_inference(cfg, run, model, scenes, count, keep)
+    level = LEVELS[estimator.kind]
+    settings.update(estimator.settings(), run_config=str(run_config), dataset=str(root))
+    settings["predictions_file"] = str(_write_predictions(out, level, images, estimates))
+    write_atomic(out / "estimates.json", json.dumps(json_ready(records)) + "\n")
+    timing = _timing(records, images, str(device))
+    return _Estimated(level, root, scenes, images, estimates, rgb, f"checkpoint {ckpt}", timing)
+
+
+def _from_file(cfg: DictConfig, settings: dict[str, Any]) -> _Estimated:
+    from posenet.reports.evaluation_report import qualitative_image_indices
+    from posenet.reports.evaluation_scoring import evaluation_image
+
+    path = Path(str(cfg.predictions))
+    if not path.is_file():
+        raise ValueError(f"predictions: no predictions file at {path}")
+    if not cfg.data.root:
+        raise ValueError(
+            "data.root: scoring a predictions file needs the dataset it refers to "
+            "(data.root=<dataset>)"
+        )
+    root = Path(str(cfg.data.root))
+    split = settings["split"]
+    scenes, count = _scenes(root, split, cfg.data.limit)
+    keep = qualitative_image_indices(int(cfg.num_qualitative), count)
+    images, rgb = [], {}
+    for index in range(count):
+        item = scenes[index]
+        images.append(evaluation_image(item, index, cfg.data.min_visible_fraction))
+        if index in keep:
+            rgb[index] = item["rgb"]
+    if path.suffix.lower() == ".csv":
+        level, estimates = "instance", _bop_estimates(path, images, scenes.models, split)
+    elif path.suffix.lower() == ".json":
+        level, estimates = "category", _nocs_estimates(path, images, split)
+    else:
+        raise ValueError(
+            f"predictions: expected a BOP .csv or a NOCS .json results file, got {path}"
+        )
+    settings["dataset"] = str(root)
+    times = {e.image_id: e.time for e in estimates if e.time >= 0}
+    timing = None
+    if times:
+        timing = {
+            "images": len(times),
+            "device": "as reported in the file",
+            "ms_per_image": {"total": 1000.0 * float(np.mean(list(times.values())))},
+        }
+    return _Estimated(level, root, scenes, images, estimates, rgb, f"predictions {path}", timing)
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate a checkpoint or score a predictions file; the body of ``python eval.py``.
 
@@ -516,13 +598,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """
     import torch
 
-    from posenet.reports.evaluation_report import (
-        json_ready,
-        qualitative_image_indices,
-        write_evaluation_report,
-    )
-    from posenet.reports.evaluation_scoring import InstanceEvaluation, evaluation_image
-    from posenet.reports.run_files import load_run_config, write_atomic
+    from posenet.reports.evaluation_report import write_evaluation_report
+    from posenet.reports.evaluation_scoring import InstanceEvaluation
 
     if bool(cfg.ckpt_path) == bool(cfg.predictions):
         raise ValueError(
@@ -533,81 +610,18 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         torch.set_num_threads(int(cfg.torch_threads))
     out = Path(cfg.paths.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    split = str(cfg.data.split)
     settings: dict[str, Any] = {
-        "split": split,
+        "split": str(cfg.data.split),
         "min_visible_fraction": float(cfg.data.min_visible_fraction),
     }
-    timing = None
-
-    if cfg.ckpt_path:
-        ckpt = Path(str(cfg.ckpt_path))
-        if not ckpt.is_file():
-            raise ValueError(f"ckpt_path: no checkpoint at {ckpt}")
-        run_config = find_run_config(ckpt, cfg.run_config)
-        run = load_run_config(run_config)
-        device = _device(str(cfg.device))
-        model = load_model(run, ckpt, device)
-        root = (
-            Path(str(cfg.data.root))
-            if cfg.data.root
-            else Path(str(_run_source(run, split)["root"]))
-        )
-        scenes, count = _scenes(root, split, cfg.data.limit)
-        keep = qualitative_image_indices(int(cfg.num_qualitative), count)
-        images, estimates, records, rgb, estimator = run_inference(
-            cfg, run, model, scenes, count, keep
-        )
-        level = LEVELS[estimator.kind]
-        source = f"checkpoint {ckpt}"
-        settings.update(estimator.settings(), run_config=str(run_config), dataset=str(root))
-        written = _write_predictions(out, level, images, estimates)
-        write_atomic(out / "estimates.json", json.dumps(json_ready(records)) + "\n")
-        settings["predictions_file"] = str(written)
-        timing = _timing(records, images, str(device))
-    else:
-        path = Path(str(cfg.predictions))
-        if not path.is_file():
-            raise ValueError(f"predictions: no predictions file at {path}")
-        if not cfg.data.root:
-            raise ValueError(
-                "data.root: scoring a predictions file needs the dataset it refers to "
-                "(data.root=<dataset>)"
-            )
-        root = Path(str(cfg.data.root))
-        scenes, count = _scenes(root, split, cfg.data.limit)
-        keep = qualitative_image_indices(int(cfg.num_qualitative), count)
-        images, rgb = [], {}
-        for index in range(count):
-            item = scenes[index]
-            images.append(evaluation_image(item, index, cfg.data.min_visible_fraction))
-            if index in keep:
-                rgb[index] = item["rgb"]
-        if path.suffix.lower() == ".csv":
-            level, estimates = "instance", _bop_estimates(path, images, scenes.models, split)
-        elif path.suffix.lower() == ".json":
-            level, estimates = "category", _nocs_estimates(path, images, split)
-        else:
-            raise ValueError(
-                f"predictions: expected a BOP .csv or a NOCS .json results file, got {path}"
-            )
-        source = f"predictions {path}"
-        settings["dataset"] = str(root)
-        times = {e.image_id: e.time for e in estimates if e.time >= 0}
-        if times:
-            timing = {
-                "images": len(times),
-                "device": "as reported in the file",
-                "ms_per_image": {"total": 1000.0 * float(np.mean(list(times.values())))},
-            }
-
-    evaluation = _score(level, images, estimates, scenes.models)
-    summary = evaluation.summary()
+    run = _from_checkpoint(cfg, out, settings) if cfg.ckpt_path else _from_file(cfg, settings)
+    models = run.scenes.models
+    evaluation = _score(run.level, run.images, run.estimates, models)
     payload: dict[str, Any] = {
-        "level": level,
-        "source": source,
+        "level": run.level,
+        "source": run.source,
         "settings": settings,
-        "summary": summary,
+        "summary": evaluation.summary(),
     }
     if isinstance(evaluation, InstanceEvaluation):
         payload["per_object"] = evaluation.per_object()
@@ -618,22 +632,25 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             "exact": evaluation.exact.to_dict(),
             "legacy": evaluation.legacy.to_dict(),
         }
-    if timing is not None:
-        payload["timing"] = {k: v for k, v in timing.items() if k != "per_image_ms"}
+    if run.timing is not None:
+        payload["timing"] = {k: v for k, v in run.timing.items() if k != "per_image_ms"}
 
     grasps = None
     if cfg.grasp:
-        draw = [image.image_id for image in images if image.index in rgb]
-        grasps = _grasps(cfg, level, root, images, estimates, evaluation, scenes.models, draw)
+        draw = [image.image_id for image in run.images if image.index in run.rgb]
+        grasps = _grasps(
+            cfg, run.level, run.root, run.images, run.estimates, evaluation, models, draw
+        )
         payload["grasp"] = grasps.summary()
-        if timing is not None and "per_image_ms" in timing:
+        if run.timing is not None and "per_image_ms" in run.timing:
+            # Planning: the image's pose estimation plus moving its grasps into the camera.
             planning = [
-                timing["per_image_ms"][i]["total"] + 1000.0 * s
+                run.timing["per_image_ms"][i]["total"] + 1000.0 * s
                 for i, s in grasps.planning_seconds.items()
             ]
             payload["grasp"]["planning_ms_per_image"] = float(np.mean(planning))
 
-    pictures = _qualitative(cfg, level, images, estimates, rgb, scenes.models, grasps)
+    pictures = _qualitative(cfg, run.level, run.images, run.estimates, run.rgb, models, grasps)
     files, table = write_evaluation_report(out, payload, evaluation, pictures, grasps)
     print(table)
     print(f"evaluation files in {out.resolve()}:")
