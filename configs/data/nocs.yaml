@@ -28,6 +28,9 @@ crop:
   model_points: 256
   symmetry_steps: 6
   labels: true
+  # Keep each object's region in memory (about 170 KB per object at 64 px); false reads the
+  # scene for every crop instead, for datasets too large to keep.
+  cache: true
 augmentation:
   brightness: 0.3
   contrast: 0.3

@@ -19,6 +19,8 @@ data:
         workers: 8
   crop:
     crop_size: 128
+    # 20,000 scenes of regions would not fit in memory: the 8 workers read scenes per crop.
+    cache: false
   batch_size: 128
   eval_batch_size: 256
   num_workers: 8

@@ -10,3 +10,7 @@ num_sanity_val_steps: 0
 gradient_clip_val: null
 deterministic: false
 benchmark: false
+# Checkpoints are written to a temporary name and renamed: a killed run never leaves a
+# truncated last.ckpt.
+plugins:
+  - _target_: posenet.models.checkpointing.AtomicCheckpointIO
