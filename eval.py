@@ -514,8 +514,9 @@ class _Estimated(NamedTuple):
 
 
 def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _Estimated:
+    from posenet.atomic_io import write_atomic
     from posenet.reports.evaluation_report import json_ready, qualitative_image_indices
-    from posenet.reports.run_files import load_run_config, write_atomic
+    from posenet.reports.run_files import load_run_config
 
     ckpt = Path(str(cfg.ckpt_path))
     if not ckpt.is_file():

@@ -17,6 +17,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from posenet.atomic_io import write_atomic
+
 # POSENET_BENCHMARK_RESULTS redirects the JSON files (benchmarks.run --quick writes to results/quick).
 RESULTS_DIR = Path(
     os.environ.get("POSENET_BENCHMARK_RESULTS", Path(__file__).resolve().parent / "results")
@@ -112,7 +114,6 @@ def write_report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]
     """
     table = markdown_table(columns, rows)
     print(f"\n## {name}\n\n{table}\n")
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
     path = RESULTS_DIR / f"{name}.json"
     payload = {
         "name": name,
@@ -122,10 +123,7 @@ def write_report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]
         "table": table,
         **extra,
     }
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=str))
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, json.dumps(payload, indent=2, default=str))
 
 
 def torch_devices(names: Sequence[str]) -> list[Any]:

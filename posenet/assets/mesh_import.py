@@ -29,10 +29,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from posenet.atomic_io import write_atomic
 from posenet.assets.categories import category_id
 from posenet.assets.model import ObjectModel
 from posenet.geometry.symmetry import Symmetry
-from posenet.reports.run_files import write_atomic
 
 __all__ = [
     "BOP_INFO_FILE",

@@ -24,8 +24,9 @@ import cv2
 import numpy as np
 
 from posenet.assets.categories import CATEGORY_IDS
+from posenet.atomic_io import write_atomic
 from posenet.data.dataset import SceneDataset
-from posenet.data.scene_format import write_png, write_text
+from posenet.data.scene_format import write_png
 
 __all__ = ["MASK_BACKGROUND", "decode_coord_png", "encode_coord_png", "export_nocs"]
 
@@ -92,5 +93,5 @@ def export_nocs(root: str | Path, output_dir: str | Path) -> Path:
         coord = encode_coord_png(item["nocs"], mask)
         write_png(folder / f"{stem}_coord.png", cv2.cvtColor(coord, cv2.COLOR_RGB2BGR))
         lines = [f"{o['instance_id']} {CATEGORY_IDS.get(o['category'], 0)} {o['name']}" for o in item["objects"]]
-        write_text(folder / f"{stem}_meta.txt", "\n".join(lines) + "\n")
+        write_atomic(folder / f"{stem}_meta.txt", "\n".join(lines) + "\n")
     return out

@@ -52,6 +52,7 @@ import numpy as np
 import trimesh
 
 from posenet.assets.model import ObjectModel
+from posenet.atomic_io import atomic_destination, write_atomic
 from posenet.data.labels import SceneLabels
 from posenet.geometry.symmetry import Symmetry
 
@@ -76,7 +77,6 @@ __all__ = [
     "write_png",
     "write_npz",
     "write_scene",
-    "write_text",
 ]
 
 FORMAT_NAME = "posenet-scenes"
@@ -92,21 +92,9 @@ class SceneFormatError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------- files
-def _temporary(path: Path) -> Path:
-    return path.with_name(f"{_TMP_PREFIX}{path.name}-{os.getpid()}")
-
-
-def write_text(path: str | Path, text: str) -> None:
-    """Write a text file atomically (temporary name in the same directory, then rename)."""
-    path = Path(path)
-    tmp = _temporary(path)
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_json(path: str | Path, payload: Any) -> None:
     """Write ``payload`` as JSON (sorted keys, 1-space indent) atomically."""
-    write_text(path, json.dumps(payload, indent=1, sort_keys=True, allow_nan=False) + "\n")
+    write_atomic(path, json.dumps(payload, indent=1, sort_keys=True, allow_nan=False) + "\n")
 
 
 def read_json(path: str | Path) -> Any:
@@ -128,9 +116,7 @@ def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], compress: Coll
         arrays: name -> array; stored as ``<name>.npy`` entries in this order.
         compress: names of arrays to deflate (level 1); the others are stored.
     """
-    path = Path(path)
-    tmp = _temporary(path)
-    with zipfile.ZipFile(tmp, "w", allowZip64=True) as archive:
+    with atomic_destination(path) as tmp, zipfile.ZipFile(tmp, "w", allowZip64=True) as archive:
         for name, array in arrays.items():
             buffer = io.BytesIO()
             np.lib.format.write_array(buffer, np.ascontiguousarray(array), allow_pickle=False)
@@ -142,7 +128,6 @@ def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], compress: Coll
             else:
                 info.compress_type = zipfile.ZIP_STORED
                 archive.writestr(info, buffer.getbuffer())
-    os.replace(tmp, path)
 
 
 def read_npz(path: str | Path) -> dict[str, np.ndarray]:
@@ -184,9 +169,7 @@ def write_png(path: str | Path, image: np.ndarray, compression: int = 1) -> None
     ok, data = cv2.imencode(".png", np.ascontiguousarray(image), params)
     if not ok:
         raise SceneFormatError(f"{path}: PNG encoding failed")
-    tmp = _temporary(path)
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, path)
+    write_atomic(path, data.tobytes())
 
 
 # ---------------------------------------------------------------------------------------- models
@@ -211,10 +194,8 @@ def write_models(models_dir: str | Path, models: Sequence[ObjectModel]) -> None:
     entries = []
     for model in models:
         file_name = f"{model.name}.ply"
-        target = models_dir / file_name
-        tmp = _temporary(target)
-        tmp.write_bytes(trimesh.exchange.ply.export_ply(model.mesh, encoding="binary", include_attributes=False))
-        os.replace(tmp, target)
+        write_atomic(models_dir / file_name,
+                     trimesh.exchange.ply.export_ply(model.mesh, encoding="binary", include_attributes=False))
         entries.append(
             {
                 "name": model.name,

@@ -32,8 +32,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from posenet.atomic_io import write_atomic
 from posenet.metrics.validation import check_finite, check_pose_arguments, check_shape
-from posenet.reports.run_files import write_atomic
 
 __all__ = [
     "BOP_RESULTS_HEADER",

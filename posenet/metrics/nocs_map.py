@@ -71,10 +71,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from posenet.atomic_io import write_atomic
 from posenet.assets.categories import CATEGORIES, SYMMETRIC_CATEGORIES
 from posenet.geometry.boxes import box3d_iou, box_corners
 from posenet.metrics.pose import symmetric_rotation_error
-from posenet.reports.run_files import write_atomic
 
 __all__ = [
     "DEFAULT_IOU_THRESHOLDS",

@@ -13,14 +13,14 @@ directory and renames it, so a checkpoint on disk is always complete.
 
 from __future__ import annotations
 
-from typing import Any
-
 import os
-from pathlib import Path
+from typing import Any
 
 import lightning.pytorch as pl
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.plugins.io import TorchCheckpointIO
+
+from posenet.atomic_io import atomic_destination
 
 __all__ = ["AtomicCheckpointIO", "LastStepCheckpoint"]
 
@@ -29,14 +29,8 @@ class AtomicCheckpointIO(TorchCheckpointIO):
     """TorchCheckpointIO that writes each checkpoint to a temporary file, then renames it."""
 
     def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike, storage_options: Any = None) -> None:
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        try:
+        with atomic_destination(path) as tmp:
             super().save_checkpoint(checkpoint, tmp, storage_options)
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
 
 
 class LastStepCheckpoint(ModelCheckpoint):

@@ -35,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
+from posenet.atomic_io import write_atomic
 from posenet.geometry.rotations import REPRESENTATIONS
-from posenet.reports.run_files import CONFIG_FILE, TEST_ERRORS_FILE, load_run_config, load_test_errors, write_atomic
+from posenet.reports.run_files import CONFIG_FILE, TEST_ERRORS_FILE, load_run_config, load_test_errors
 
 __all__ = [
     "STATISTICS",

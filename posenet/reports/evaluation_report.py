@@ -32,6 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from posenet.atomic_io import write_atomic
 from posenet.geometry.boxes import box_corners
 from posenet.geometry.camera import project_points
 from posenet.metrics.bop import MSPD_THRESHOLDS, MSSD_THRESHOLDS
@@ -42,7 +43,6 @@ from posenet.reports.evaluation_scoring import (
     ObjectEstimate,
 )
 from posenet.reports.grasp_scoring import GraspEvaluation
-from posenet.reports.run_files import write_atomic
 
 __all__ = [
     "METRICS_FILE",

@@ -6,24 +6,24 @@ rotation experiments, ``test_errors.npz`` with one rotation error per test sampl
     errors     float64 (N,)  geodesic rotation error of each test sample, radians
     gt_angles  float64 (N,)  rotation angle of each ground-truth rotation, radians
 
-Every file is written atomically: to a temporary name in the same directory, then renamed, so an
-interrupted run never leaves a half-written file that a report would read.
+Every file is written atomically (:func:`posenet.atomic_io.write_atomic`), so an interrupted run
+never leaves a half-written file that a report would read.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from posenet.atomic_io import write_atomic
+
 __all__ = [
     "CONFIG_FILE",
     "TEST_ERRORS_FILE",
-    "write_atomic",
     "save_run_config",
     "load_run_config",
     "save_test_errors",
@@ -32,32 +32,6 @@ __all__ = [
 
 CONFIG_FILE = "config.yaml"
 TEST_ERRORS_FILE = "test_errors.npz"
-
-
-def write_atomic(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same directory and a rename.
-
-    Args:
-        path: destination; its parent directory is created when missing.
-        data: the bytes, or text (written as UTF-8).
-
-    Returns:
-        the destination path.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = data.encode("utf-8") if isinstance(data, str) else data
-    handle, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as file:
-            file.write(payload)
-        # mkstemp creates the file readable by its owner only; give it ordinary permissions.
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def save_run_config(config: DictConfig, path: str | os.PathLike) -> Path:

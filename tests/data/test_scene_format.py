@@ -36,7 +36,7 @@ def test_npz_bytes_are_deterministic_and_numpy_reads_them(tmp_path):
     assert info["mask.npy"].compress_type == zipfile.ZIP_DEFLATED
     assert info["depth.npy"].compress_type == zipfile.ZIP_STORED
     assert info["depth.npy"].date_time == (1980, 1, 1, 0, 0, 0)
-    assert not list(tmp_path.glob(".tmp-*"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz", "b.npz"]  # no temporaries
 
 
 def test_models_round_trip(tmp_path):
