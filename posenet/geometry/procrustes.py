@@ -94,9 +94,9 @@ def _all_finite(x: Tensor) -> bool:
     return bool(torch.isfinite(x.sum())) or bool(torch.isfinite(x).all())
 
 
-def _prepare(
-    src: Tensor, dst: Tensor, weights: Tensor | None, check_finite: bool = True
-) -> tuple[Tensor, Tensor, Tensor]:
+def _check_point_pairs(src: Tensor, dst: Tensor) -> None:
+    # The shape and type checks of umeyama and ransac_umeyama: two floating-point (..., N, 3)
+    # tensors of one shape.
     for name, value in (("src", src), ("dst", dst)):
         if not isinstance(value, Tensor):
             raise ValueError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
@@ -109,6 +109,12 @@ def _prepare(
             f"src, dst: expected the same shape (..., N, 3), got {tuple(src.shape)} and "
             f"{tuple(dst.shape)}"
         )
+
+
+def _prepare(
+    src: Tensor, dst: Tensor, weights: Tensor | None, check_finite: bool = True
+) -> tuple[Tensor, Tensor, Tensor]:
+    _check_point_pairs(src, dst)
     dtype = torch.promote_types(src.dtype, dst.dtype)
     src, dst = src.to(dtype), dst.to(dtype)
     if weights is None:

@@ -30,7 +30,12 @@ import roma
 import torch
 from torch import Tensor
 
-from posenet.geometry.procrustes import MIN_POINTS, _degenerate_spread, umeyama_with_validity
+from posenet.geometry.procrustes import (
+    MIN_POINTS,
+    _check_point_pairs,
+    _degenerate_spread,
+    umeyama_with_validity,
+)
 
 __all__ = ["SAMPLE_SIZE", "RansacResult", "ransac_umeyama"]
 
@@ -74,18 +79,7 @@ class RansacResult:
 
 
 def _check_inputs(src: Tensor, dst: Tensor, mask: Tensor | None) -> Tensor:
-    for name, value in (("src", src), ("dst", dst)):
-        if not isinstance(value, Tensor):
-            raise ValueError(f"{name}: expected a torch.Tensor, got {type(value).__name__}")
-        if not value.is_floating_point():
-            raise ValueError(f"{name}: expected a floating-point tensor, got dtype {value.dtype}")
-        if value.dim() < 2 or value.shape[-1] != 3:
-            raise ValueError(f"{name}: expected shape (..., N, 3), got {tuple(value.shape)}")
-    if src.shape != dst.shape:
-        raise ValueError(
-            f"src, dst: expected the same shape (..., N, 3), got {tuple(src.shape)} and "
-            f"{tuple(dst.shape)}"
-        )
+    _check_point_pairs(src, dst)
     if mask is None:
         mask = torch.ones(src.shape[:-1], dtype=torch.bool, device=src.device)
     elif not isinstance(mask, Tensor) or mask.dtype != torch.bool or mask.shape != src.shape[:-1]:
