@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from posenet.geometry.ransac import SAMPLE_SIZE, ransac_umeyama
+from posenet.geometry.ransac import SAMPLE_SIZE, RansacResult, ransac_umeyama
 from posenet.inference.estimate import PoseEstimate, StageTimings
 
 __all__ = [
@@ -133,7 +133,7 @@ def _check_correspondences(src: Tensor, dst: Tensor, valid: Tensor | None, src_n
     return valid & torch.isfinite(src).all(-1) & torch.isfinite(dst).all(-1)
 
 
-def _reasons(result, counts: Tensor, min_inlier_ratio: float) -> list[str | None]:
+def _reasons(result: RansacResult, counts: Tensor, min_inlier_ratio: float) -> list[str | None]:
     reasons: list[str | None] = []
     for b in range(counts.shape[0]):
         if bool(result.success[b]):
@@ -154,6 +154,7 @@ def _run_ransac(
     src: Tensor,
     dst: Tensor,
     valid: Tensor,
+    *,
     with_scale: bool,
     diameter: Tensor | float | None,
     threshold: float,
@@ -161,8 +162,9 @@ def _run_ransac(
     min_inlier_ratio: float,
     legacy_ransac: bool,
     seed: int,
-):
-    return ransac_umeyama(
+) -> tuple[RansacResult, list[str | None]]:
+    # Both fits: RANSAC in float64 over every object, and why each failed one failed.
+    result = ransac_umeyama(
         src.double(),
         dst.double(),
         valid,
@@ -174,6 +176,7 @@ def _run_ransac(
         legacy=legacy_ransac,
         seed=seed,
     )
+    return result, _reasons(result, valid.sum(-1), min_inlier_ratio)
 
 
 def nocs_box_size(
@@ -257,22 +260,13 @@ def fit_nocs_similarity(
             f"box_size: unknown mode {box_size!r}; expected one of {list(BOX_SIZE_MODES)}"
         )
     valid = _check_correspondences(nocs, points, valid, "nocs")
-    counts = valid.sum(-1)
-    result = _run_ransac(
-        nocs - 0.5,
-        points,
-        valid,
-        True,
-        None,
-        threshold,
-        max_iterations,
-        min_inlier_ratio,
-        legacy_ransac,
-        seed,
+    result, reasons = _run_ransac(
+        nocs - 0.5, points, valid, with_scale=True, diameter=None, threshold=threshold,
+        max_iterations=max_iterations, min_inlier_ratio=min_inlier_ratio,
+        legacy_ransac=legacy_ransac, seed=seed,
     )
     measured = valid if box_size == "legacy" else result.inliers & valid
     size = nocs_box_size(nocs, measured, result.scale, box_size, percentile)
-    reasons = _reasons(result, counts, min_inlier_ratio)
     success = result.success.clone()
     for b in range(len(reasons)):
         if reasons[b] is not None:
@@ -323,20 +317,11 @@ def fit_rigid(
         raise ValueError(
             f"extents: expected shape ({points.shape[0]}, 3), got {tuple(extents.shape)}"
         )
-    counts = valid.sum(-1)
-    result = _run_ransac(
-        object_points,
-        points,
-        valid,
-        False,
-        diameter,
-        threshold,
-        max_iterations,
-        min_inlier_ratio,
-        legacy_ransac,
-        seed,
+    result, reasons = _run_ransac(
+        object_points, points, valid, with_scale=False, diameter=diameter, threshold=threshold,
+        max_iterations=max_iterations, min_inlier_ratio=min_inlier_ratio,
+        legacy_ransac=legacy_ransac, seed=seed,
     )
-    reasons = _reasons(result, counts, min_inlier_ratio)
     return _masked_fit(result.scale, result.R, result.t, extents, result.success, reasons, result)
 
 
