@@ -48,8 +48,7 @@ import torch
 
 from benchmarks.harness import (
     add_run_options,
-    synchronizer,
-    time_call,
+    milliseconds_per_item,
     torch_devices,
     use_threads,
     write_report,
@@ -288,8 +287,7 @@ def comparison_rows(args: argparse.Namespace) -> list[list]:
         reference = None
         for name, device, fit in fitters:
             fits = fit()
-            seconds = time_call(fit, repeats=args.repeats, sync=synchronizer(torch.device(device)))
-            per_object_ms = 1000.0 * seconds / objects
+            per_object_ms = milliseconds_per_item(fit, objects, args.repeats, device)
             reference = per_object_ms if name == "numpy" else reference
             rotation, translation, scale, success = _errors(fits, problems)
             rows.append(
@@ -326,13 +324,12 @@ def scaling_rows(args: argparse.Namespace) -> list[list]:
         problems = make_problems(max(args.scaling_objects), points, args.outliers, seed=points)
         # numpy's time per object does not depend on the batch; a few objects give it.
         reference = problems.first(NUMPY_SCALING_OBJECTS)
-        seconds = time_call(_numpy_fitter(reference), repeats=args.repeats)
-        row = [points, 1000.0 * seconds / len(reference.src)]
+        numpy_ms = milliseconds_per_item(_numpy_fitter(reference), len(reference.src), args.repeats)
+        row = [points, numpy_ms]
         for device in torch_devices(args.devices):
             for objects in args.scaling_objects:
                 fit = _posenet_fitter(problems.first(objects), device)
-                seconds = time_call(fit, repeats=args.repeats, sync=synchronizer(device))
-                row.append(1000.0 * seconds / objects)
+                row.append(milliseconds_per_item(fit, objects, args.repeats, device))
         rows.append(row)
     return rows
 

@@ -39,8 +39,7 @@ from scipy.spatial.transform import Rotation
 
 from benchmarks.harness import (
     add_run_options,
-    synchronizer,
-    time_call,
+    milliseconds_per_item,
     torch_devices,
     use_threads,
     write_report,
@@ -185,11 +184,7 @@ def comparison_rows(args: argparse.Namespace) -> list[list]:
             reference = None
             for name, device, runner in runners:
                 outcome = runner()
-                per_cloud_ms = (
-                    1000.0
-                    * time_call(runner, repeats=args.repeats, sync=synchronizer(device))
-                    / count
-                )
+                per_cloud_ms = milliseconds_per_item(runner, count, args.repeats, device)
                 reference = per_cloud_ms if name == "open3d" else reference
                 rows.append(
                     [
@@ -216,14 +211,13 @@ def scaling_rows(args: argparse.Namespace) -> list[list]:
             for count in args.scaling_clouds:
                 clouds = _subset(problems, count)
                 runner = _open3d_runner(clouds, method, args.iterations)
-                row.append(1000.0 * time_call(runner, repeats=args.repeats) / count)
+                row.append(milliseconds_per_item(runner, count, args.repeats))
             for device in torch_devices(args.devices):
                 for count in args.scaling_clouds:
                     runner = _posenet_runner(
                         _subset(problems, count), method, args.iterations, device
                     )
-                    seconds = time_call(runner, repeats=args.repeats, sync=synchronizer(device))
-                    row.append(1000.0 * seconds / count)
+                    row.append(milliseconds_per_item(runner, count, args.repeats, device))
             rows.append(row)
     return rows
 

@@ -87,6 +87,18 @@ def time_call(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1, sync: Ca
     return statistics.median(times)
 
 
+def milliseconds_per_item(fn: Callable[[], Any], items: int, repeats: int, device: Any = "cpu") -> float:
+    """Median wall time of ``fn()`` (:func:`time_call`, one warm-up) per item, milliseconds.
+
+    Args:
+        fn: the work to time, covering ``items`` objects, clouds or samples at once.
+        items: how many the work covers.
+        repeats: timed repetitions.
+        device: the torch device ``fn`` runs on (GPU work is synchronised before the clock stops).
+    """
+    return 1000.0 * time_call(fn, repeats=repeats, sync=synchronizer(device)) / items
+
+
 def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A markdown table; floats are printed with 4 significant digits."""
 

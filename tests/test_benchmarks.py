@@ -34,6 +34,18 @@ def _rows(path: Path) -> list[dict]:
     return [dict(zip(report["columns"], row)) for row in report["rows"]]
 
 
+def test_milliseconds_per_item_is_the_median_time_over_the_items(monkeypatch):
+    calls = []
+
+    def fake_time_call(fn, repeats, sync):
+        calls.append((repeats, sync))
+        return 0.2  # seconds
+
+    monkeypatch.setattr(harness, "time_call", fake_time_call)
+    assert harness.milliseconds_per_item(lambda: None, items=4, repeats=3) == pytest.approx(50.0)
+    assert calls == [(3, None)]  # nothing to synchronise on the CPU
+
+
 def test_discovery_finds_every_benchmark_module_with_quick_options():
     found = runner.discover()
     assert {"fitting", "icp"} <= set(found)
