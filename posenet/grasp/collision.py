@@ -16,6 +16,16 @@ Two checks of the gripper's three boxes (:meth:`ParallelJawGripper.box_bounds`):
 
 :func:`points_between_fingers` counts the dense sample points in the closing region, for
 GraspNet's emptiness rule (fewer than 10 points: the grasp holds nothing).
+
+Convention (touching is not colliding):
+    A box that only touches the object or the plane, within ``CONTACT_TOLERANCE`` (0.1 mm), is
+    free: both checks shrink every box by that much on each side. A finger closed onto the surface
+    (opening = contact distance, inner face on the contacts) or a palm resting on the table is a
+    contact, not a penetration; fcl on its own reports touching surfaces as a collision, and the
+    point test would flip on the float32 rounding of points lying on a finger's inner face.
+    GraspNet-1Billion's point masks are strict inequalities on the box bounds for the same
+    reason. Synthesized grasps open ``opening_margin`` wider than their contacts, so the
+    tolerance matters for grasps given at the contact width.
 """
 
 from __future__ import annotations
@@ -31,15 +41,20 @@ from posenet.grasp.gripper import ParallelJawGripper, box_corners
 from posenet.grasp.target import GraspTarget
 
 __all__ = [
+    "CONTACT_TOLERANCE",
     "GripperCollisions",
     "SupportPlane",
     "collides_exact",
     "collides_fast",
+    "collides_plane",
+    "palm_reach",
     "points_between_fingers",
 ]
 
-# Grasps per chunk of the fast check: as many as keep (points x grasps) near 2 million, so that
-# few large tensor operations run (each one synchronises torch's threads) in bounded memory.
+CONTACT_TOLERANCE = 1e-4
+"""Penetration depth below which a gripper box touches rather than collides, metres."""
+
+# Grasps per chunk of the point tests: as many as keep (points x grasps) near 2 million.
 _CHUNK_ELEMENTS = 2_000_000
 
 
@@ -155,9 +170,30 @@ def _plane_collisions(
 ) -> np.ndarray:
     if plane is None:
         return np.zeros(poses.shape[0], bool)
+    lower, upper = lower + CONTACT_TOLERANCE, upper - CONTACT_TOLERANCE
     corners = box_corners(lower, upper).reshape(poses.shape[0], -1, 3)
     world = np.einsum("gij,gkj->gki", poses[:, :3, :3], corners) + poses[:, None, :3, 3]
     return (plane.signed_distance(world) < 0).any(axis=1)
+
+
+def _local_point_chunks(target: GraspTarget, poses: np.ndarray):
+    # Yields (grasp slice, dense points in those grasps' frames (P, C, 3), float32), chunked so
+    # that few large tensor operations run (each one synchronises torch's threads) in bounded
+    # memory.
+    points = torch.as_tensor(target.points, dtype=torch.float32)
+    rotations = torch.as_tensor(poses[:, :3, :3], dtype=torch.float32)
+    offsets = torch.einsum(
+        "gk,gkj->gj", torch.as_tensor(poses[:, :3, 3], dtype=torch.float32), rotations
+    )
+    chunk = int(np.clip(_CHUNK_ELEMENTS // max(len(points), 1), 16, 1024))
+    for start in range(0, poses.shape[0], chunk):
+        g = slice(start, min(start + chunk, poses.shape[0]))
+        count = g.stop - g.start
+        # R^T (p - t) for every point and grasp of the chunk as one matrix product.
+        local = (points @ rotations[g].permute(1, 0, 2).reshape(3, 3 * count)).reshape(
+            -1, count, 3
+        ) - offsets[g]
+        yield g, local
 
 
 def _point_tests(
@@ -173,31 +209,20 @@ def _point_tests(
     # their x and z ranges and mirror each other in y (true by construction of box_bounds); this
     # is four times cheaper than testing three boxes and a region separately.
     lower, upper = gripper.box_bounds(torch.as_tensor(widths), torch.as_tensor(depths))
-    finger_x0, finger_x1 = lower[:, 0, 0] - margin, upper[:, 0, 0] + margin
-    finger_z = upper[:, 0, 2] + margin
-    inner_y, outer_y = lower[:, 1, 1], upper[:, 1, 1] + margin
-    palm_x0, palm_x1 = lower[:, 2, 0] - margin, upper[:, 2, 0] + margin
-    palm_y, palm_z = upper[:, 2, 1] + margin, upper[:, 2, 2] + margin
+    grow = margin - CONTACT_TOLERANCE
+    finger_x0, finger_x1 = lower[:, 0, 0] - grow, upper[:, 0, 0] + grow
+    finger_z = upper[:, 0, 2] + grow
+    inner_y, outer_y = lower[:, 1, 1], upper[:, 1, 1] + grow
+    palm_x0, palm_x1 = lower[:, 2, 0] - grow, upper[:, 2, 0] + grow
+    palm_y, palm_z = upper[:, 2, 1] + grow, upper[:, 2, 2] + grow
     region_x0, region_x1, region_z = lower[:, 0, 0], upper[:, 0, 0], upper[:, 0, 2]
-    points = torch.as_tensor(target.points, dtype=torch.float32)
-    rotations = torch.as_tensor(poses[:, :3, :3], dtype=torch.float32)
-    offsets = torch.einsum(
-        "gk,gkj->gj", torch.as_tensor(poses[:, :3, 3], dtype=torch.float32), rotations
-    )
     hit = torch.zeros(poses.shape[0], dtype=torch.bool)
     between = torch.zeros(poses.shape[0], dtype=torch.int64)
-    chunk = int(np.clip(_CHUNK_ELEMENTS // max(len(points), 1), 16, 1024))
-    for start in range(0, poses.shape[0], chunk):
-        g = slice(start, min(start + chunk, poses.shape[0]))
-        count = g.stop - g.start
+    for g, local in _local_point_chunks(target, poses):
 
         def row(values: Tensor) -> Tensor:
             return values[g].to(torch.float32)
 
-        # R^T (p - t) for every point and grasp of the chunk as one matrix product: (P, C, 3).
-        local = (points @ rotations[g].permute(1, 0, 2).reshape(3, 3 * count)).reshape(
-            -1, count, 3
-        ) - offsets[g]
         x, y, z = local.unbind(-1)
         ay, az = y.abs(), z.abs()
         in_region = (
@@ -205,7 +230,7 @@ def _point_tests(
         )
         between[g] = in_region.sum(0)
         finger = (x > row(finger_x0)) & (x < row(finger_x1)) & (az < row(finger_z))
-        finger &= (ay > row(inner_y) - margin) & (ay < row(outer_y))
+        finger &= (ay > row(inner_y) - grow) & (ay < row(outer_y))
         palm = (x > row(palm_x0)) & (x < row(palm_x1)) & (ay < row(palm_y)) & (az < row(palm_z))
         hit[g] = (finger | palm).any(0)
     return hit.numpy(), between.numpy()
@@ -280,6 +305,60 @@ def points_between_fingers(
     return _point_tests(target, poses, widths, depths, gripper, 0.0)[1]
 
 
+def palm_reach(
+    target: GraspTarget, poses: np.ndarray, widths: np.ndarray, gripper: ParallelJawGripper
+) -> np.ndarray:
+    """How far the object reaches behind each grasp's closing line under the palm.
+
+    The palm of a gripper with fixed-length fingers sits ``finger_length - depth`` behind the
+    closing line (x = 0); it clears the object when that exceeds this reach.
+
+    Args:
+        target: the object, in the frame of the poses.
+        poses: grasp poses, (G, 4, 4).
+        widths: openings, (G,) (the palm's width follows them when ``palm_width`` is None).
+        gripper: the gripper.
+
+    Returns:
+        the largest ``-x`` of the target's dense surface points within the palm's footprint
+        (``|y|`` and ``|z|`` inside the palm's half width and half height), metres, (G,);
+        ``-inf`` where no point lies in the footprint.
+    """
+    poses, widths, _ = _check_grasp_arrays(poses, widths, np.zeros(len(widths)))
+    lower, upper = gripper.box_bounds(torch.as_tensor(widths), torch.zeros(len(widths)))
+    palm_y = upper[:, 2, 1].to(torch.float32)
+    palm_z = upper[:, 2, 2].to(torch.float32)
+    reach = torch.full((poses.shape[0],), -torch.inf)
+    for g, local in _local_point_chunks(target, poses):
+        x, y, z = local.unbind(-1)
+        under = (y.abs() < palm_y[g]) & (z.abs() < palm_z[g])
+        reach[g] = torch.where(under, -x, -torch.inf).amax(0)
+    return reach.numpy().astype(np.float64)
+
+
+def collides_plane(
+    poses: np.ndarray,
+    widths: np.ndarray,
+    depths: np.ndarray,
+    gripper: ParallelJawGripper,
+    plane: SupportPlane,
+) -> np.ndarray:
+    """Whether a gripper box reaches below the support plane, by its corners (exact), (G,) bool.
+
+    Args:
+        poses: grasp poses, (G, 4, 4), in the plane's frame.
+        widths: openings, (G,).
+        depths: depths, (G,).
+        gripper: the gripper.
+        plane: the support plane.
+    """
+    poses, widths, depths = _check_grasp_arrays(poses, widths, depths)
+    if not isinstance(plane, SupportPlane):
+        raise ValueError(f"plane: expected a SupportPlane, got {type(plane).__name__}")
+    lower, upper = _bounds(gripper, widths, depths)
+    return _plane_collisions(poses, lower, upper, plane)
+
+
 def collides_exact(
     target: GraspTarget,
     poses: np.ndarray,
@@ -305,6 +384,7 @@ def collides_exact(
 
     poses, widths, depths = _check_grasp_arrays(poses, widths, depths)
     lower, upper = _bounds(gripper, widths, depths)
+    lower, upper = lower + CONTACT_TOLERANCE, upper - CONTACT_TOLERANCE
     manager = target.collision_manager()
     plane_manager = None
     if plane is not None:

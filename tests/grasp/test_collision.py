@@ -4,17 +4,21 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+from scipy.optimize import linprog
 from scipy.spatial.transform import Rotation
 
 from posenet.assets.procedural import make_instance
 from posenet.grasp.collision import (
+    CONTACT_TOLERANCE,
     SupportPlane,
     collides_exact,
     collides_fast,
+    palm_reach,
     points_between_fingers,
 )
-from posenet.grasp.grasps import grasp_frames
+from posenet.grasp.grasps import Grasps, grasp_frames
 from posenet.grasp.gripper import BOX_NAMES, GRIPPER_PRESETS, ParallelJawGripper
+from posenet.grasp.labelling import label_grasps
 from posenet.grasp.synthesis import synthesize_grasps
 from posenet.grasp.target import GraspTarget
 
@@ -119,11 +123,11 @@ def test_plane_checks_agree_with_the_half_space_test(box_target):
     poses, widths, depths = _random_grasps(box_target, 200, seed=5)
     exact = collides_exact(box_target, poses, widths, depths, GRIPPER, plane=plane).plane
     fast = collides_fast(box_target, poses, widths, depths, GRIPPER, plane=plane).plane
-    # Oracle: any corner of any box below the plane.
     lower, upper = (
         b.numpy() for b in GRIPPER.box_bounds(torch.as_tensor(widths), torch.as_tensor(depths))
     )
-    bounds = np.stack([lower, upper], axis=-1)  # (G, 3 boxes, 3 axes, 2)
+    # Every box shrunk by the contact tolerance: a corner touching the plane is free.
+    bounds = np.stack([lower + CONTACT_TOLERANCE, upper - CONTACT_TOLERANCE], axis=-1)
     corners = np.stack(
         [
             np.stack([bounds[..., a, i] for a, i in enumerate(pick)], axis=-1)
@@ -187,3 +191,47 @@ def test_bad_grasp_arrays(box_target):
     with pytest.raises(ValueError, match="depths: contains NaN"):
         collides_exact(box_target, poses, [0.05, 0.05], [0.01, np.nan], GRIPPER)
     assert BOX_NAMES == ("left_finger", "right_finger", "palm")
+
+
+def test_fingers_closed_onto_the_contacts_touch_but_do_not_collide(box_mesh, box_target):
+    # Centred across the 4 cm side of the 4 x 6 x 3 cm box, approaching along its 3 cm axis,
+    # 1 cm deep, opened exactly to the contact distance: the inner faces lie on the faces x = +-2
+    # cm and the palm (6 cm high along y) rests on the support plane y = -3 cm. Touching is
+    # contact, not collision; closing 1 mm further pushes each finger 0.5 mm into the box.
+    poses = grasp_frames(np.zeros((1, 3)), [[0.0, 0.0, -1.0]], [[1.0, 0.0, 0.0]])
+    plane = SupportPlane.below(box_mesh, up=(0.0, 1.0, 0.0))
+    for check in (collides_exact, collides_fast):
+        touching = check(box_target, poses, [0.04], [0.01], GRIPPER, plane=plane)
+        assert touching.object.tolist() == [False] and touching.plane.tolist() == [False]
+        assert check(box_target, poses, [0.039], [0.01], GRIPPER).object.tolist() == [True]
+    labelled = label_grasps(
+        box_target, Grasps(poses, [0.04], [0.01]), GRIPPER, plane=plane, collision="exact"
+    )
+    assert labelled.mu_min.tolist() == [0.0]
+    assert labelled.success([0.2]).tolist() == [[True]]
+
+
+def test_palm_reach_matches_a_linear_program_on_the_box(box_mesh, box_target):
+    # The box's reach behind the closing line under the palm is the largest -x over the box cut
+    # to the palm's footprint (|y| <= palm_width / 2, |z| <= palm_height / 2): a linear program
+    # over the polytope. The dense sample (3 mm spacing) can only fall short of it, by less than
+    # a few sample spacings.
+    poses, widths, _ = _random_grasps(box_target, 40, seed=8, spread=0.0)
+    reach = palm_reach(box_target, poses, widths, GRIPPER)
+    half = 0.5 * box_mesh.extents
+    for g in range(len(poses)):
+        R, t = poses[g, :3, :3], poses[g, :3, 3]
+        # Variables: the point p in the object frame; local = R^T (p - t).
+        rows = np.concatenate([R[:, 1:].T, -R[:, 1:].T])
+        bounds_local = np.array([0.5 * GRIPPER.palm_width, 0.5 * GRIPPER.palm_height] * 2)
+        result = linprog(
+            c=R[:, 0],
+            A_ub=rows,
+            b_ub=bounds_local + rows @ t,
+            bounds=list(zip(-half, half)),
+        )
+        assert result.status == 0
+        expected = -(R[:, 0] @ (result.x - t))
+        assert reach[g] <= expected + 1e-6
+        assert reach[g] >= expected - 0.01
+    assert np.ptp(reach) > 0.02
