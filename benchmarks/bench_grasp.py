@@ -4,8 +4,10 @@
 
 For each mesh (trimesh primitives and instance 0 of each procedural category) and mode, the
 median wall time of ``synthesize_grasps`` (sampling, ray casting, contact re-cast, friction,
-fast collisions, emptiness) for ``--candidates`` grasps, the rate, and the share of successful
-candidates at mu = 0.4 and 1.2. A second table times the fast and the exact collision check
+fast collisions, emptiness) for ``--candidates`` grasps, the rate, the share of successful
+candidates at mu = 0.4 and 1.2, and the share rejected by each condition (a candidate can fail
+several): not in force closure at mu = 0.4, gripper in the object, gripper below the support
+plane, empty, and the success share without the plane (a free-floating object). A second table times the fast and the exact collision check
 and their agreement on the same 1,000 candidates. The issue's target: at least 1,000 labelled
 candidates per mesh in under 5 s on 2 CPU cores.
 """
@@ -79,6 +81,11 @@ def main() -> None:
                     len(grasps) / seconds,
                     float(success[0]),
                     float(success[1]),
+                    float(np.mean(grasps.mu_min > 0.4)),
+                    float(np.mean(grasps.collision_object)),
+                    float(np.mean(grasps.collision_plane)),
+                    float(np.mean(grasps.empty)),
+                    float(grasps.success([0.4], use_plane=False).mean()),
                 ]
             )
         grasps = synthesize_grasps(target, args.candidates, seed=0, plane=None)
@@ -101,6 +108,11 @@ def main() -> None:
             "candidates/s",
             "success@0.4",
             "success@1.2",
+            "not FC@0.4",
+            "object hit",
+            "plane hit",
+            "empty",
+            "success@0.4 no plane",
         ],
         rows,
         settings={

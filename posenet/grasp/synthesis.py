@@ -7,9 +7,18 @@ exits within the maximum opening, drawn at random, so that a thin wall gives a p
 whole body an enveloping grasp). The grasp centre is the midpoint, the closing axis p1 -> p2,
 the width the contact distance plus a margin on each side (capped at the maximum opening); the
 approach direction is drawn uniformly about the closing axis (6-DOF) or is ``-up`` (top-down:
-three translations and a rotation about the vertical), and the depth is drawn from ``depths``.
-Every candidate is then labelled at its final pose (:func:`posenet.grasp.labelling.label_grasps`):
+three translations and a rotation about the vertical), and the depth is drawn from ``depths``
+among those at which the gripper clears the object behind the contacts and the support plane
+(all of them when none does). Every candidate is then labelled at its final pose (:func:`posenet.grasp.labelling.label_grasps`):
 re-cast contacts, ``mu_min``, collisions with the object and the support plane, emptiness.
+
+Why the depth draw looks at the object: the depth is how far the fingertips reach past the
+closing line (:mod:`posenet.grasp.gripper`), so with fingers of fixed length the palm sits
+``finger_length - depth`` behind the contacts, and the deepest grasps bring it closest. (In
+GraspNet-1Billion's gripper the palm stays 2 cm behind the grasp point and the fingers grow with
+the depth, so its depths 1-4 cm never move the palm toward the object.) Drawn blindly from
+1-4 cm, a 4 cm depth leaves the Franka palm 5 mm behind the contacts, inside almost every
+object: on a 4 x 6 x 3 cm box 98% of those candidates and 81% of the 3 cm ones collided.
 
 Convention:
     Object frame, metres; ``up`` is the object frame's vertical (y in posenet's canonical frames).
@@ -25,7 +34,7 @@ import numpy as np
 import trimesh
 
 from posenet.assets.model import ObjectModel
-from posenet.grasp.collision import SupportPlane
+from posenet.grasp.collision import SupportPlane, collides_plane, palm_reach
 from posenet.grasp.grasps import Grasps, grasp_frames
 from posenet.grasp.gripper import ParallelJawGripper
 from posenet.grasp.labelling import EMPTY_THRESHOLD, label_grasps
@@ -91,6 +100,41 @@ def _pick_exits(
     return np.flatnonzero(has), chord[choice]
 
 
+def _draw_depths(
+    target: GraspTarget,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    depth_values: np.ndarray,
+    gripper: ParallelJawGripper,
+    plane: SupportPlane | None,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    # Uniform among the depths whose palm clears the object's reach behind the closing line and
+    # whose boxes stay above the plane; failing that, among those that clear the object; failing
+    # that, the shallowest depth, which keeps the palm farthest back (the labels then record the
+    # collision).
+    count = poses.shape[0]
+    if gripper.palm_depth is None:
+        reach = palm_reach(target, poses, widths, gripper)
+        # The dense sample falls short of the true reach (a box's corner) by up to about its
+        # spacing; keep that much more room so that the exact check agrees.
+        room = gripper.finger_length - reach - target.point_spacing
+        clear_object = depth_values[None, :] < room[:, None]
+    else:
+        clear_object = np.ones((count, depth_values.size), bool)
+    clear = clear_object.copy()
+    if plane is not None:
+        for k, depth in enumerate(depth_values):
+            clear[:, k] &= ~collides_plane(poses, widths, np.full(count, depth), gripper, plane)
+    shallowest = np.broadcast_to(depth_values == depth_values.min(), clear.shape)
+    for fallback in (clear_object, shallowest):
+        none = ~clear.any(axis=1)
+        clear[none] = fallback[none]
+    rank = np.floor(rng.uniform(0.0, 1.0, count) * clear.sum(axis=1))
+    pick = np.argmax(np.cumsum(clear, axis=1) > rank[:, None], axis=1)
+    return depth_values[pick]
+
+
 def synthesize_grasps(
     model: ObjectModel | trimesh.Trimesh | GraspTarget,
     num_candidates: int = 1000,
@@ -118,7 +162,9 @@ def synthesize_grasps(
         cone_friction: the sampling cone's half-angle is ``arctan(cone_friction)``; the labels do
             not depend on it.
         depths: depths to draw from, metres; each below ``gripper.finger_length`` when the
-            fingers have a fixed length.
+            fingers have a fixed length. Each candidate draws among the depths at which the
+            palm clears the object's dense sample behind the contacts and no box reaches below
+            ``plane``, or among all of them when none does.
         opening_margin: free space left between each finger and its contact, metres.
         up: the object frame's vertical (top-down approach and the default support plane).
         plane: the support plane for the collision labels: ``"below"`` (the plane normal to
@@ -220,9 +266,11 @@ def synthesize_grasps(
             approach = np.cos(angle)[:, None] * u + np.sin(angle)[:, None] * np.cross(closing, u)
         else:
             approach = np.broadcast_to(-up_vector, closing.shape)
-        parts.append(grasp_frames(centers, approach, closing))
-        widths_parts.append(np.minimum(chords + 2 * opening_margin, gripper.max_width))
-        depth_parts.append(rng.choice(depth_values, len(rays)))
+        poses = grasp_frames(centers, approach, closing)
+        widths = np.minimum(chords + 2 * opening_margin, gripper.max_width)
+        parts.append(poses)
+        widths_parts.append(widths)
+        depth_parts.append(_draw_depths(target, poses, widths, depth_values, gripper, plane, rng))
         found += len(rays)
     if found == 0:
         warnings.warn(

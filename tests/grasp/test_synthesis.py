@@ -3,6 +3,7 @@ import warnings
 import numpy as np
 import pytest
 import trimesh
+from trimesh.collision import CollisionManager
 
 from posenet.assets.procedural import make_instance
 from posenet.grasp.collision import SupportPlane
@@ -82,6 +83,52 @@ def test_topdown_grasps_approach_along_minus_up(box_target):
     # Tabletop: the support plane touches the box's bottom at z = -1.5 cm; the palm of a top-down
     # grasp never reaches it, a fingertip may.
     assert g.success().any()
+
+
+def _palm_in_box(box_mesh, grasps, depths) -> np.ndarray:
+    # Oracle: python-fcl on the palm box alone (no dense sample), for each grasp at ``depths``.
+    manager = CollisionManager()
+    manager.add_object("box", box_mesh)
+    result = np.zeros(len(grasps), bool)
+    for g in range(len(grasps)):
+        box, offset = grasps.gripper.boxes(grasps.widths[g], depths[g])[2]
+        result[g] = manager.in_collision_single(box, grasps.poses[g] @ offset)
+    return result
+
+
+def test_depth_keeps_the_palm_out_of_the_object_where_some_depth_can(box_mesh, box_target):
+    # With 4.5 cm fingers the palm sits 4.5 cm - depth behind the contacts; across the 3 cm side
+    # of the box a 4 cm depth puts it 5 mm behind them, inside. Wherever one of the depths keeps
+    # the palm outside the box, the drawn depth must be one of those.
+    grasps = synthesize_grasps(box_target, 120, seed=3, plane=None)
+    depths = (0.01, 0.02, 0.03, 0.04)
+    inside = np.stack(
+        [_palm_in_box(box_mesh, grasps, np.full(len(grasps), d)) for d in depths], axis=1
+    )
+    clearable = ~inside.all(axis=1)
+    assert 0.3 < clearable.mean() < 1.0
+    drawn_inside = _palm_in_box(box_mesh, grasps, grasps.depths)
+    assert drawn_inside[clearable].mean() <= 0.02
+    # Where a depth clears, the drawn depth is spread over the clearing ones, not always the
+    # shallowest.
+    assert len(np.unique(grasps.depths[clearable])) >= 2
+
+
+def test_a_good_share_of_box_candidates_succeeds():
+    # Floors for the 4 x 6 x 3 cm box, free-floating (plane=None). About half the 6-DOF
+    # candidates are in force closure at mu = 0.4 (the cone of half-angle arctan 0.5 holds 68%
+    # of its rays within arctan 0.4 of the normal, and about 64% of them leave by the parallel
+    # face; measured 49%). The palm can be kept out of the box for about 60% of them: the
+    # fingers reach 4.5 cm - 1 cm = 3.5 cm behind the contacts at the shallowest depth, while
+    # the box's cross-sections reach up to 6.7 cm behind off-centre contacts. Expected about
+    # 0.3; before depths were drawn with the palm in view, 14%. Top-down candidates are
+    # horizontal pinches from above, 66% in force closure, clearable above about 2.5 cm height:
+    # expected about 0.37, before 21%.
+    box = GraspTarget(trimesh.creation.box(extents=(0.04, 0.06, 0.03)), seed=1)
+    six_dof = synthesize_grasps(box, 300, seed=11, plane=None)
+    top_down = synthesize_grasps(box, 300, mode="topdown", seed=11, plane=None)
+    assert six_dof.success([0.4]).mean() >= 0.25
+    assert top_down.success([0.4]).mean() >= 0.3
 
 
 def test_procedural_mug_topdown_has_successful_grasps():
