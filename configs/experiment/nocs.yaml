@@ -1,8 +1,9 @@
 # @package _global_
 # Category-level NOCS maps on the synthetic tabletop dataset: python train.py experiment=nocs
-# Sized for 2 CPU cores: 2,000 steps of 64 crops (128k samples) of the 1,000-scene dataset
-# generated into data/nocs on first use, one torch thread plus one loader process. Full scale on
-# GPUs: experiment=nocs_gpu.
+# Sized to finish within 30 minutes on 2 CPU cores, data generation included: 750 steps of 64
+# crops (48k samples, about 1.9 s per step with one torch thread plus one loader process) of the
+# 1,000-scene dataset generated into data/nocs on first use. Longer: trainer.max_steps=3000.
+# Full scale on GPUs: experiment=nocs_gpu.
 defaults:
   - override /data: nocs
   - override /model: nocs
@@ -10,8 +11,8 @@ defaults:
 name: nocs
 
 trainer:
-  max_steps: 2000
-  val_check_interval: 500
+  max_steps: 750
+  val_check_interval: 250
   check_val_every_n_epoch: null
   log_every_n_steps: 50
 

@@ -4,9 +4,9 @@
 #   python train.py -m experiment=rotation_pose \
 #     model.rotation=euler,axis_angle,quaternion,rot6d,rot9d seed=0,1,2
 #   python -m posenet.reports.ablation multirun/rotation_pose/<date_time>
-# Sized for at most 10 minutes per run on 2 CPU cores. For a GPU: trainer=gpu
-# trainer.max_steps=30000 data.batch_size=128 data.crop.crop_size=128
-# data.sources.synthetic.generate.num_scenes=20000 (see README).
+# Sized for at most 10 minutes per run on 2 CPU cores (one torch thread, one loader process):
+# 1,200 steps of 64 crops at 32 px. At this size no representation gets far from chance on
+# images (README); the full-scale run is experiment=rotation_pose_gpu.
 defaults:
   - override /data: rotation_pose
   - override /model: direct
@@ -15,14 +15,18 @@ name: rotation_pose
 
 # The small encoder (a strided conv pyramid, global pooling) trains about twice as fast as a
 # ResNet-18 on 64 px crops; every representation gets the same one.
+data:
+  crop:
+    crop_size: 32
+
 model:
   loss: chordal
   encoder: small
   base_channels: 16
 
 trainer:
-  max_steps: 1500
-  val_check_interval: 500
+  max_steps: 1200
+  val_check_interval: 400
   check_val_every_n_epoch: null
   log_every_n_steps: 50
 
