@@ -37,7 +37,7 @@ from posenet.grasp.grasps import FORMAT_VERSION
 from posenet.grasp.gripper import ParallelJawGripper
 from posenet.grasp.quality import FRICTION_GRID
 from posenet.grasp.synthesis import MODES, synthesize_grasps
-from posenet.reports.run_files import write_atomic
+from posenet.atomic_io import write_atomic
 
 __all__ = ["INDEX_FILE", "SOURCES", "AnnotateConfig", "annotate_models", "load_models", "main"]
 

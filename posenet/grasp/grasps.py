@@ -31,7 +31,7 @@ import numpy as np
 
 from posenet.grasp.gripper import ParallelJawGripper
 from posenet.grasp.quality import FRICTION_GRID, graspnet_score
-from posenet.reports.run_files import write_atomic
+from posenet.atomic_io import write_atomic
 
 __all__ = ["FORMAT_VERSION", "Grasps", "check_rigid_transform", "grasp_frames"]
 
