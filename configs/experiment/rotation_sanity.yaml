@@ -1,5 +1,6 @@
 # @package _global_
-# The rotation-representation sanity test (Zhou et al. 2019, REFERENCES section 4):
+# The rotation-representation sanity test of Zhou et al. (CVPR 2019), "On the Continuity of
+# Rotation Representations in Neural Networks":
 #   python train.py -m experiment=rotation_sanity \
 #     model.rotation=euler,axis_angle,quaternion,rot6d,rot9d seed=0,1,2
 #   python -m posenet.reports.ablation multirun/rotation_sanity/<date_time>

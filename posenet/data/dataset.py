@@ -20,7 +20,7 @@ Items are dicts of numpy arrays and plain values::
 
 Convention:
     ``nocs = (coords - center) / scale + 0.5`` per instance, with ``center`` the object's
-    bounding-box centre and ``scale`` its diagonal (DESIGN.md); the category-level pose is
+    bounding-box centre and ``scale`` its diagonal (NOCS); the category-level pose is
     ``x = scale * R (nocs - 0.5) + R center + t``.
 """
 

@@ -5,7 +5,7 @@ A dataset config (``configs/dataset/*.yaml``) has these groups; every key is opt
 
     name            str, recorded in dataset.json
     image_size      [H, W]
-    camera          {fx, fy, cx, cy}          OpenCV intrinsics (default: DESIGN.md's camera)
+    camera          {fx, fy, cx, cy}          OpenCV intrinsics (default: NOCS CAMERA's)
     models          {source, ...}             see posenet.data.model_sources
     scene           SceneSamplerConfig fields (posenet.render.sampler)
     randomization   RandomizationConfig fields (posenet.render.randomization)

@@ -1,7 +1,7 @@
 """BOP's pose errors (MSSD, MSPD, VSD), their recall over the BOP threshold ranges, and the BOP
 results file.
 
-The definitions follow the BOP toolkit (Hodan et al., "BOP Challenge 2020", REFERENCES section 2):
+The definitions follow the BOP toolkit (Hodan et al., "BOP Challenge 2020"):
 
 - MSSD: ``min_S max_x || P_e x - P_g S x ||`` over the symmetry transforms ``S``, metres;
   correct below 0.05 .. 0.50 x the object diameter.

@@ -1,6 +1,6 @@
 """The NOCS benchmark: per-class average precision of 3D IoU and of n deg m cm pose accuracy.
 
-This is the category-level evaluation of Wang et al. (CVPR 2019) as REFERENCES section 1
+This is the category-level evaluation of Wang et al. (CVPR 2019) as its benchmark code
 describes it, without the published defects of the original code unless asked for:
 
 - Per image and class, predictions in descending score order are greedily matched to ground

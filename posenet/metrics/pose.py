@@ -1,6 +1,6 @@
 """Pose errors: rotation and translation errors with symmetry, ADD, ADD-S and their accuracies.
 
-The definitions are those of the BOP toolkit and of PoseCNN / YCB-Video (REFERENCES section 2).
+The definitions are those of the BOP toolkit and of PoseCNN / YCB-Video.
 Every error takes any number of leading batch dimensions and returns them.
 
 Convention:

@@ -26,8 +26,8 @@ Convention:
     - Names and ids: name ``f"{category}_{index:04d}"``, ``obj_id = 1000 * category_id + index
       + 1`` (bottle 1001..1060, bowl 2001.., camera 3001.., can 4001.., laptop 5001.., mug
       6001..), unique across categories and >= 1.
-    - Frames: metres, y up, as DESIGN.md; bounding-box centre at the origin except for the mug,
-      whose origin is on the body axis. Symmetry from
+    - Frames: metres, y up (the NOCS convention); bounding-box centre at the origin except for
+      the mug, whose origin is on the body axis. Symmetry from
       :func:`posenet.assets.categories.category_symmetry`.
     - ``ObjectModel.params`` holds the sampled parameters (floats, JSON-serialisable); the mug's
       include ``body_outer_radius``, beyond which from the y axis only the handle lies.
