@@ -2,7 +2,7 @@
 the model's default resolution, and the share of a step's time spent waiting for data.
 
     python -m benchmarks.bench_training [--experiments nocs coords direct rotation_pose rotation_sanity]
-        [--scenes 40] [--steps 30] [--repeats 5] [--threads 1] [--workers 1]
+        [--scenes 40] [--steps 30] [--repeats 5] [--threads 1] [--workers 1] [--devices cpu cuda]
 
 Each experiment's default configuration (configs/experiment/*.yaml) is composed as train.py
 composes it; its dataset is generated with ``--scenes`` scenes under data/bench/ on first use
@@ -13,6 +13,9 @@ composes it; its dataset is generated with ``--scenes`` scenes under data/bench/
 - data wait: ``--steps`` steps through the real training DataLoader (``--workers`` worker
   processes, the experiment's augmentation), timing how long each ``next(loader)`` blocks; the
   share is that time over the total. A share near 0 means the loader keeps up with the model.
+
+Each figure is measured on every device of ``--devices`` the machine has (CUDA when present,
+the CPU rows in the same run); on a GPU the batch is copied to the device inside the timed step.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from benchmarks.harness import time_call, write_report
+from benchmarks.harness import synchronizer, time_call, torch_devices, write_report
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("nocs", "coords", "direct", "rotation_pose", "rotation_sanity")
@@ -50,11 +53,15 @@ def _config(experiment: str, scenes: int, workers: int):
         return compose("train", overrides=overrides)
 
 
-def _step_function(model: torch.nn.Module, batch: dict) -> tuple:
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {key: value.to(device) if torch.is_tensor(value) else value for key, value in batch.items()}
+
+
+def _step_function(model: torch.nn.Module, batch: dict, device: torch.device) -> tuple:
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
 
     def step() -> None:
-        loss = model.training_step(batch, 0)
+        loss = model.training_step(_to_device(batch, device), 0)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -74,6 +81,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="timed repetitions of the compute step")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (train.yaml's torch_threads)")
     parser.add_argument("--workers", type=int, default=1, help="DataLoader workers (data.num_workers)")
+    parser.add_argument("--devices", nargs="+", default=["cpu", "cuda"], choices=["cpu", "cuda"],
+                        help="torch devices to run on (cuda only where available)")
     args = parser.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
     torch.set_num_threads(args.threads)
@@ -81,45 +90,47 @@ def main() -> None:
     rows = []
     for experiment in args.experiments:
         cfg = _config(experiment, args.scenes, args.workers)
-        torch.manual_seed(0)
-        model = instantiate(cfg.model)
-        # training_step logs through a trainer; outside one, logging is a no-op.
-        model.log = lambda *a, **k: None
         datamodule = instantiate(cfg.data)
         datamodule.prepare_data()
         datamodule.setup("fit")
         loader = datamodule.train_dataloader()
-        iterator = iter(loader)
-        batch = next(iterator)
-        size = _batch_size(batch)
-        model.train()
-        step, _ = _step_function(model, batch)
-        seconds = time_call(step, repeats=args.repeats, warmup=1)
+        for device in torch_devices(args.devices):
+            torch.manual_seed(0)
+            model = instantiate(cfg.model).to(device)
+            # training_step logs through a trainer; outside one, logging is a no-op.
+            model.log = lambda *a, **k: None
+            model.train()
+            iterator = iter(loader)
+            batch = next(iterator)
+            size = _batch_size(batch)
+            step, _ = _step_function(model, batch, device)
+            sync = synchronizer(device)
+            seconds = time_call(step, repeats=args.repeats, warmup=1, sync=sync)
 
-        waited = total = 0.0
-        steps = 0
-        for _ in range(args.steps):
-            start = time.perf_counter()
-            try:
-                data = next(iterator)
-            except StopIteration:
-                iterator = iter(loader)
-                data = next(iterator)
-            fetched = time.perf_counter()
-            step_for, _ = _step_function(model, data)
-            step_for()
-            waited += fetched - start
-            total += time.perf_counter() - start
-            steps += 1
-        encoder = cfg.model.get("encoder", "mlp")
-        crop = cfg.data.get("crop", {}).get("crop_size", "-")
-        rows.append([
-            experiment, cfg.model._target_.rsplit(".", 1)[-1], encoder, crop, size,
-            size / seconds, 1000.0 * seconds, 100.0 * waited / total, args.workers, args.threads,
-        ])
+            waited = total = 0.0
+            for _ in range(args.steps):
+                start = time.perf_counter()
+                try:
+                    data = next(iterator)
+                except StopIteration:
+                    iterator = iter(loader)
+                    data = next(iterator)
+                fetched = time.perf_counter()
+                step_for, _ = _step_function(model, data, device)
+                step_for()
+                if sync is not None:
+                    sync()
+                waited += fetched - start
+                total += time.perf_counter() - start
+            encoder = cfg.model.get("encoder", "mlp")
+            crop = cfg.data.get("crop", {}).get("crop_size", "-")
+            rows.append([
+                experiment, cfg.model._target_.rsplit(".", 1)[-1], encoder, crop, size, str(device),
+                size / seconds, 1000.0 * seconds, 100.0 * waited / total, args.workers, args.threads,
+            ])
     write_report(
         "training_throughput",
-        ["experiment", "model", "encoder", "input px", "batch", "images/s", "step ms",
+        ["experiment", "model", "encoder", "input px", "batch", "device", "images/s", "step ms",
          "data wait %", "workers", "threads"],
         rows,
         settings=vars(args),
