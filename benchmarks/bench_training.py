@@ -29,7 +29,14 @@ import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
-from benchmarks.harness import synchronizer, time_call, torch_devices, write_report
+from benchmarks.harness import (
+    add_run_options,
+    synchronizer,
+    time_call,
+    torch_devices,
+    use_threads,
+    write_report,
+)
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ("nocs", "coords", "direct", "rotation_pose", "rotation_sanity")
@@ -78,14 +85,11 @@ def main() -> None:
     parser.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
     parser.add_argument("--scenes", type=int, default=40, help="scenes of each generated benchmark dataset")
     parser.add_argument("--steps", type=int, default=30, help="steps through the DataLoader")
-    parser.add_argument("--repeats", type=int, default=5, help="timed repetitions of the compute step")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (train.yaml's torch_threads)")
     parser.add_argument("--workers", type=int, default=1, help="DataLoader workers (data.num_workers)")
-    parser.add_argument("--devices", nargs="+", default=["cpu", "cuda"], choices=["cpu", "cuda"],
-                        help="torch devices to run on (cuda only where available)")
+    add_run_options(parser)
     args = parser.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    torch.set_num_threads(args.threads)
+    settings = {**vars(args), **use_threads(args.threads)}
 
     rows = []
     for experiment in args.experiments:
@@ -133,7 +137,7 @@ def main() -> None:
         ["experiment", "model", "encoder", "input px", "batch", "device", "images/s", "step ms",
          "data wait %", "workers", "threads"],
         rows,
-        settings=vars(args),
+        settings=settings,
         notes="images/s: forward + backward + Adam step on a fixed batch (median); data wait: share "
         "of wall time blocked on the DataLoader over --steps real training steps",
     )
