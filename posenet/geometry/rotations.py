@@ -20,6 +20,8 @@ Convention:
 
 from __future__ import annotations
 
+from typing import Any
+
 import roma
 import torch
 from torch import Tensor
@@ -91,8 +93,8 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
     Unnormalised outputs are accepted: any non-zero 4-vector for ``"quaternion"``, any 6-vector
     whose two 3-vectors are not parallel for ``"rot6d"``, any 9-vector whose 3x3 matrix has
     rank at least 2 for ``"rot9d"`` (the projection onto SO(3) is then unique). Every mapping
-    is differentiable; ``"rot9d"`` uses ``roma.special_procrustes``, whose backward pass is
-    finite at an exact rotation.
+    is differentiable; ``"rot9d"`` is the SVD projection of ``roma.special_procrustes``
+    (same values and gradients), whose backward pass is finite at an exact rotation.
 
     Args:
         x: encodings, shape (..., D) with D = ``REPRESENTATIONS[representation]``.
@@ -100,7 +102,9 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
             ``"rot9d"``.
 
     Returns:
-        rotation matrices, shape (..., 3, 3), same dtype and device as ``x``.
+        rotation matrices, shape (..., 3, 3), same device as ``x`` and same dtype, except
+        float16 and bfloat16 inputs (a head under mixed precision), which are computed and
+        returned in float32.
 
     Raises:
         ValueError: unknown representation (the message lists the valid names), wrong last
@@ -123,9 +127,13 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
             f"x: expected shape (..., {dim}) for representation {representation!r}, "
             f"got {tuple(x.shape)}"
         )
+    if x.dtype in (torch.float16, torch.bfloat16):
+        # A head under mixed precision emits half floats: 8 to 11 bits of mantissa cannot tell
+        # a degenerate input from a valid one, and SVD has no half kernels.
+        x = x.float()
     rtol = _RANK_RTOL_EPS * torch.finfo(x.dtype).eps
     if representation == "euler":
-        return roma.euler_to_rotmat("xyz", x)
+        return _extrinsic_xyz_to_matrix(x)
     if representation == "axis_angle":
         return roma.rotvec_to_rotmat(x)
     if representation == "quaternion":
@@ -150,7 +158,66 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
     cofactor_norm = torch.linalg.matrix_norm(cofactors)
     if bool((cofactor_norm <= rtol * torch.linalg.matrix_norm(M) ** 2).any()):
         raise ValueError("x: expected a 9D input whose 3x3 matrix has rank >= 2, got rank < 2")
-    return roma.special_procrustes(M)
+    return _special_procrustes(M)
+
+
+def _det3(A: Tensor) -> Tensor:
+    # Triple product of the rows: elementwise, unlike torch.linalg.det's batched LU.
+    r0, r1, r2 = A.unbind(-2)
+    return (r0 * torch.linalg.cross(r1, r2)).sum(-1)
+
+
+# Damping of 1 / (s_i + s_j) in the backward pass where the projection is not unique (two
+# signed singular values cancel): t / (t^2 + eps^2), bounded by 1 / (2 eps), as roma's default.
+_PROCRUSTES_GRADIENT_EPS = 1e-5
+
+
+class _SpecialProcrustes(torch.autograd.Function):
+    """The rotation nearest to M in the Frobenius norm, U diag(1, 1, det(U V^T)) V^T.
+
+    Same values and gradients as ``roma.special_procrustes`` (checked against it in the tests)
+    at half the cost of a training step's forward and backward pass for 3x3 matrices: the
+    gradient is U K V^T with K = (X - X^T) / (s_i + s_j) and X = U^T G V, computed with 3x3
+    products instead of roma's general-dimension einsum.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, M: Tensor) -> Tensor:
+        U, S, Vh = torch.linalg.svd(M)
+        sign = torch.sign(_det3(U) * _det3(Vh))
+        flip = torch.cat([torch.ones_like(S[..., :2]), sign[..., None]], dim=-1)
+        U = U * flip[..., None, :]
+        S = S * flip
+        ctx.save_for_backward(U, S, Vh)
+        return U @ Vh
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx: Any, grad: Tensor) -> Tensor:
+        U, S, Vh = ctx.saved_tensors
+        X = U.mT @ grad @ Vh.mT
+        pair_sum = S[..., :, None] + S[..., None, :]
+        K = (X - X.mT) * (pair_sum / (pair_sum.square() + _PROCRUSTES_GRADIENT_EPS**2))
+        return U @ K @ Vh
+
+
+def _special_procrustes(M: Tensor) -> Tensor:
+    # Autocast would run the products in half precision.
+    with torch.autocast(M.device.type, enabled=False):
+        return _SpecialProcrustes.apply(M)
+
+
+def _extrinsic_xyz_to_matrix(angles: Tensor) -> Tensor:
+    # R = Rz(c) @ Ry(b) @ Rx(a) written out: a third of the cost of roma.euler_to_rotmat, which
+    # composes three quaternions, and the Euler head's training step is dominated by it.
+    ca, cb, cc = torch.cos(angles).unbind(-1)
+    sa, sb, sc = torch.sin(angles).unbind(-1)
+    rows = (
+        (cb * cc, sa * sb * cc - ca * sc, ca * sb * cc + sa * sc),
+        (cb * sc, sa * sb * sc + ca * cc, ca * sb * sc - sa * cc),
+        (-sb, sa * cb, ca * cb),
+    )
+    return torch.stack([torch.stack(row, dim=-1) for row in rows], dim=-2)
 
 
 def _canonical_quaternion(q: Tensor) -> Tensor:

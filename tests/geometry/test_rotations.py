@@ -138,7 +138,7 @@ def test_rot9d_is_the_svd_projection_of_the_row_major_matrix(dtype):
     M = x.double().numpy().reshape(-1, 3, 3)
     oracle = np.stack([_numpy_svd_projection(m) for m in M])
     np.testing.assert_allclose(R.double().numpy(), oracle, atol=ATOL[dtype] * 50)
-    torch.testing.assert_close(R, roma.special_procrustes(x.reshape(-1, 3, 3)))
+    torch.testing.assert_close(R, roma.special_procrustes(x.reshape(-1, 3, 3), method="svd"))
     # The projection is the nearest rotation: no random rotation is closer to M.
     Q = random_rotations(2000, generator=torch.Generator().manual_seed(8), dtype=dtype)
     M_t = x.reshape(-1, 3, 3)
@@ -176,6 +176,44 @@ def test_rot9d_gradient_is_finite_at_an_exact_rotation():
         ((to_matrix(x, "rot9d") - target) ** 2).sum().backward()
         assert bool(torch.isfinite(x.grad).all())
         assert float(x.grad.abs().max()) > 0
+
+
+def test_rot9d_gradient_equals_roma():
+    # posenet's projection has its own backward pass; roma's general one is the oracle, on
+    # random matrices, matrices with a negative determinant and near-rotations.
+    gen = torch.Generator().manual_seed(21)
+    M = torch.randn(3000, 3, 3, generator=gen, dtype=torch.float64)
+    M[1000:2000, 0] *= -1.0
+    M[2000:] = random_rotations(1000, generator=gen, dtype=torch.float64) + 1e-3 * M[2000:]
+    weights = torch.randn(3000, 3, 3, generator=gen, dtype=torch.float64)
+    x = M.reshape(-1, 9).requires_grad_(True)
+    (grad,) = torch.autograd.grad((to_matrix(x, "rot9d") * weights).sum(), x)
+    M_roma = M.clone().requires_grad_(True)
+    (oracle,) = torch.autograd.grad((roma.special_procrustes(M_roma) * weights).sum(), M_roma)
+    torch.testing.assert_close(grad.reshape(-1, 3, 3), oracle, rtol=1e-9, atol=1e-9)
+
+
+def test_euler_gradient_equals_roma():
+    angles = torch.empty(2000, 3, dtype=torch.float64).uniform_(-4.0, 4.0, generator=torch.Generator().manual_seed(22))
+    weights = torch.randn(2000, 3, 3, generator=torch.Generator().manual_seed(23), dtype=torch.float64)
+    x = angles.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad((to_matrix(x, "euler") * weights).sum(), x)
+    y = angles.clone().requires_grad_(True)
+    (oracle,) = torch.autograd.grad((roma.euler_to_rotmat("xyz", y) * weights).sum(), y)
+    torch.testing.assert_close(grad, oracle, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_half_precision_head_outputs_give_float32_rotations(name):
+    # Under bf16 or fp16 autocast a head's output is half precision; the conversion runs in
+    # float32 instead of rejecting valid inputs as degenerate at half precision's epsilon.
+    x = torch.randn(64, REPRESENTATIONS[name], generator=torch.Generator().manual_seed(24))
+    for half in (torch.bfloat16, torch.float16):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            R = to_matrix(x.to(half), name)
+        assert R.dtype == torch.float32
+        torch.testing.assert_close(R, to_matrix(x.to(half).float(), name))
+        torch.testing.assert_close(R.mT @ R, torch.eye(3).expand(64, 3, 3), atol=1e-5, rtol=0)
 
 
 @pytest.mark.parametrize("dtype", DTYPES)

@@ -42,3 +42,23 @@ def test_bad_names_and_lengths():
         build_scheduler(optimizer, "step", 10)
     with pytest.raises(ValueError, match="warmup_steps"):
         build_scheduler(optimizer, "cosine", 10, warmup_steps=10)
+
+
+@pytest.mark.parametrize("name, reference", [("adam", torch.optim.Adam), ("adamw", torch.optim.AdamW)])
+def test_fused_optimizer_follows_torch_reference_loop(name, reference):
+    # The fused kernel must take the same steps as torch's per-tensor loop (foreach=False).
+    torch.manual_seed(0)
+    model = torch.nn.Sequential(torch.nn.Linear(9, 32), torch.nn.ReLU(), torch.nn.Linear(32, 6))
+    twin = torch.nn.Sequential(torch.nn.Linear(9, 32), torch.nn.ReLU(), torch.nn.Linear(32, 6))
+    twin.load_state_dict(model.state_dict())
+    optimizer = build_optimizer(model.parameters(), name, lr=1e-2, weight_decay=1e-3)
+    assert optimizer.defaults["fused"] is True
+    oracle = reference(twin.parameters(), lr=1e-2, weight_decay=1e-3, foreach=False)
+    x = torch.randn(64, 9, generator=torch.Generator().manual_seed(1))
+    for _ in range(20):
+        for net, opt in ((model, optimizer), (twin, oracle)):
+            opt.zero_grad()
+            net(x).square().mean().backward()
+            opt.step()
+    for p, q in zip(model.parameters(), twin.parameters()):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
