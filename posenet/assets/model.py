@@ -95,8 +95,28 @@ class ObjectModel:
     def diameter(self) -> float:
         """Largest distance between two vertices, metres (BOP's diameter)."""
         if not hasattr(self, "_diameter"):
-            self._diameter = _diameter(np.asarray(self.mesh.vertices, dtype=np.float64))
+            self._diameter = _diameter(self.hull_vertices)
         return self._diameter
+
+    @property
+    def hull_vertices(self) -> np.ndarray:
+        """The vertices on the convex hull, metres, shape (M, 3), float64 (read-only).
+
+        Extremes of the model under any rigid or perspective map (farthest pairs, the
+        silhouette's hull, the largest depth) are attained here, at a fraction of the vertices.
+        All vertices when they span no volume.
+        """
+        if not hasattr(self, "_hull_vertices"):
+            vertices = np.asarray(self.mesh.vertices, dtype=np.float64)
+            try:
+                from scipy.spatial import ConvexHull
+
+                vertices = vertices[ConvexHull(vertices).vertices]
+            except Exception:  # noqa: BLE001 - flat or tiny vertex sets have no 3D hull; use them all
+                pass
+            vertices.flags.writeable = False
+            self._hull_vertices = vertices
+        return self._hull_vertices
 
     def to_nocs(self, points: np.ndarray) -> np.ndarray:
         """Object-frame points (..., 3), metres, to NOCS coordinates (..., 3) in [0, 1]^3."""
@@ -135,13 +155,8 @@ class ObjectModel:
 
 
 def _diameter(vertices: np.ndarray) -> float:
-    # The farthest pair lies on the convex hull; the hull is small even for dense scans.
-    try:
-        from scipy.spatial import ConvexHull
-
-        vertices = vertices[ConvexHull(vertices).vertices]
-    except Exception:  # noqa: BLE001 - flat or tiny vertex sets have no 3D hull; use them all
-        pass
+    # The farthest pair lies on the convex hull (``vertices``); the hull is small even for
+    # dense scans.
     best = 0.0
     for start in range(0, len(vertices), 2048):
         chunk = vertices[start : start + 2048]

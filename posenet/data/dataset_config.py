@@ -12,8 +12,10 @@ A dataset config (``configs/dataset/*.yaml``) has these groups; every key is opt
     depth_sensor    {enabled, DepthSensorModel fields}  (posenet.render.depth_sensor), off by default
     splits          {train, val, test}        scene fractions, summing to 1
     labels          {handle_min_pixels, handle_min_fraction}
-    render          {antialiasing}            "msaa" (pyrender's 4x multisampling, default) or
-                                              "edges" (posenet.render.renderer.render_rgb)
+    render          {antialiasing}            "edges" (a blur along the label edges, default) or
+                                              "msaa" (pyrender's 4x multisampling, 15 ms more
+                                              per 640x480 image); see render_rgb in
+                                              posenet.render.renderer
     storage         {png_compression, depth_compression}   zlib level of rgb.png (0-9; 0,
                                               the default, is fastest: 1 makes files 4x smaller
                                               for ~9 ms more per 640x480 image), and whether
@@ -189,7 +191,7 @@ class DatasetConfig:
         unknown = sorted(set(render) - {"antialiasing"})
         if unknown:
             raise ValueError(f"render: unknown keys {unknown}; valid keys are ['antialiasing']")
-        antialiasing = str(render.get("antialiasing", "msaa"))
+        antialiasing = str(render.get("antialiasing", "edges"))
         if antialiasing not in ANTIALIASING:
             raise ValueError(f"render.antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}")
         storage = _group(cfg, "storage")

@@ -22,11 +22,16 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-from torch import Tensor
+
+if TYPE_CHECKING:
+    import torch
+    from torch import Tensor
+
+# torch is imported inside the tensor functions below: object models carry a Symmetry, and the
+# dataset generator's worker processes, which only render, start 2 s sooner without torch.
 
 __all__ = [
     "ContinuousAxis",
@@ -255,14 +260,14 @@ class Symmetry:
 
 def stack_symmetries(
     symmetries: Sequence[Symmetry],
-    dtype: torch.dtype = torch.float32,
+    dtype: torch.dtype | None = None,
     device: torch.device | str | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Batch the symmetries of several objects for :func:`closest_symmetric_rotation`.
 
     Args:
         symmetries: one symmetry per batch element.
-        dtype: floating-point dtype of the results.
+        dtype: floating-point dtype of the results (None: float32).
         device: device of the results.
 
     Returns:
@@ -270,8 +275,11 @@ def stack_symmetries(
         of shape (B, K, 3, 3): identity plus discrete rotations, padded with identities to the
         largest K of the batch.
     """
+    import torch
+
     if len(symmetries) == 0:
         raise ValueError("symmetries: expected at least one Symmetry, got an empty sequence")
+    dtype = torch.float32 if dtype is None else dtype
     cands = [s.rotation_candidates() for s in symmetries]
     k_max = max(c.shape[0] for c in cands)
     rotations = np.tile(np.eye(3), (len(cands), k_max, 1, 1))
@@ -287,6 +295,8 @@ def stack_symmetries(
 
 
 def _skew(v: Tensor) -> Tensor:
+    import torch
+
     zero = torch.zeros_like(v[..., 0])
     x, y, z = v.unbind(-1)
     return torch.stack(
@@ -321,6 +331,8 @@ def closest_symmetric_rotation(
     Convention:
         Symmetries act in the object frame: the equivalents of ``R_gt`` are ``R_gt @ S``.
     """
+    import torch
+
     if R_est.shape[-2:] != (3, 3) or R_gt.shape[-2:] != (3, 3):
         raise ValueError(
             f"R_est, R_gt: expected shape (..., 3, 3), got {tuple(R_est.shape)} and {tuple(R_gt.shape)}"

@@ -144,16 +144,22 @@ class _Readback(Renderer):
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
         channels, fmt = (4, GL.GL_RGBA) if flags & RenderFlags.RGBA else (3, GL.GL_RGB)
         color = np.frombuffer(GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE), dtype=np.uint8)
-        color = color.reshape(height, width, channels)[::-1]
+        # OpenGL's rows run bottom-up. cv2.flip makes a contiguous top-down copy in one pass; a
+        # [::-1] view would make every later copy of a channel take numpy's slow strided path
+        # (2 ms for the RGB of a 640x480 RGBA image).
+        color = cv2.flip(color.reshape(height, width, channels), 0)
         if not label_pass:
             return color, None
         window = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT),
-                               dtype=np.float32).reshape(height, width)[::-1]
+                               dtype=np.float32).reshape(height, width)
+        window = cv2.flip(window, 0)
         camera = scene.main_camera_node.camera
         near, far = np.float32(camera.znear), np.float32(camera.zfar)
-        # Window depth d in [0, 1] to eye depth z (perspective projection); d = 1 is the clear value.
-        ndc = window * np.float32(2.0) - np.float32(1.0)
-        depth = (np.float32(2.0) * near * far) / ((far + near) - ndc * (far - near))
+        # Window depth d in [0, 1] to eye depth z of the perspective projection,
+        # z = n f / (f - d (f - n)); d = 1 is the clear value.
+        depth = window * (near - far)
+        depth += far
+        np.divide(near * far, depth, out=depth)
         depth[window == 1.0] = 0.0
         return color, depth
 
@@ -297,7 +303,8 @@ def _silhouette_bound(obj: PlacedObject, K: np.ndarray, size: tuple[int, int]):
         silhouette), and the largest depth of its vertices.
     """
     H, W = size
-    points = np.asarray(obj.model.mesh.vertices, dtype=np.float64) @ obj.R.T + obj.t
+    # The projected hull and the largest depth are those of the hull's vertices.
+    points = obj.model.hull_vertices @ obj.R.T + obj.t
     z = points[:, 2]
     if np.any(z <= 1e-6):
         return (0, 0, W - 1, H - 1), np.ones((H, W), dtype=bool), float(z.max())
@@ -541,12 +548,13 @@ class SceneRenderer:
         # The resolve of the multisampled buffer averages colour and alpha over the samples with
         # a transparent black clear colour, so rgb is premultiplied by the coverage alpha:
         # out = rgb + (1 - alpha) * background, in saturating uint8 arithmetic.
-        transparency = cv2.cvtColor(255 - rgba[..., 3], cv2.COLOR_GRAY2RGB)
+        transparency = cv2.cvtColor(cv2.bitwise_not(rgba[..., 3]), cv2.COLOR_GRAY2RGB)
         behind = cv2.multiply(scene.background, transparency, scale=1.0 / 255.0)
-        rgb = cv2.add(np.ascontiguousarray(rgba[..., :3]), behind)
+        rgb = cv2.add(cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), behind)
         if antialiasing == "edges":
-            edges = cv2.dilate(_edges(labels).astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool)
-            rgb[edges] = cv2.GaussianBlur(rgb, (3, 3), 0.7)[edges]
+            edges = cv2.dilate(_edges(labels).astype(np.uint8), np.ones((2, 2), np.uint8))
+            # A masked copy, not boolean indexing, which scans the whole mask twice (2 ms).
+            cv2.copyTo(cv2.GaussianBlur(rgb, (3, 3), 0.7), edges, rgb)
         return rgb
 
     def close(self) -> None:

@@ -220,7 +220,8 @@ class _VisibilityEstimate:
         self.entries: list[tuple[np.ndarray, float, bool, int]] = []
 
     def _entry(self, model: ObjectModel, R: np.ndarray, t: np.ndarray, labelled: bool):
-        camera = np.asarray(model.mesh.vertices) @ R.T + t
+        # The projected hull is that of the 3D hull's vertices.
+        camera = model.hull_vertices @ R.T + t
         if np.any(camera[:, 2] <= 0.01):
             return None
         uv = ((camera[:, :2] / camera[:, 2:]) @ self.K[:2, :2].T + self.K[:2, 2]) * self.scale
@@ -285,7 +286,7 @@ def _tabletop(models, config, K, image_size, rng):
 
 
 def _sphere_radius(model: ObjectModel) -> float:
-    return float(np.linalg.norm(np.asarray(model.mesh.vertices) - model.center, axis=1).max())
+    return float(np.linalg.norm(model.hull_vertices - model.center, axis=1).max())
 
 
 def _random(models, config, K, image_size, rng):
