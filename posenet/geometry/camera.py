@@ -15,10 +15,17 @@ Convention:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
-from torch import Tensor
+
+if TYPE_CHECKING:
+    from torch import Tensor
+
+    ArrayLike = np.ndarray | Tensor
+
+# torch is imported inside the functions: the dataset generator's worker processes need only
+# the constants below and start 2 s sooner without it.
 
 __all__ = [
     "DEFAULT_IMAGE_SIZE",
@@ -39,10 +46,11 @@ DEFAULT_K.setflags(write=False)
 DEFAULT_IMAGE_SIZE: tuple[int, int] = (480, 640)
 """Default image size as (H, W)."""
 
-ArrayLike = np.ndarray | Tensor
-
 
 def _as_tensor(x: ArrayLike, name: str) -> Tensor:
+    import torch
+    from torch import Tensor
+
     if isinstance(x, Tensor):
         return x
     if isinstance(x, np.ndarray):
@@ -58,11 +66,15 @@ def _floating(x: Tensor, name: str, hint: str = "") -> Tensor:
 
 
 def _like(result: Tensor, template: ArrayLike) -> ArrayLike:
+    from torch import Tensor
+
     return result if isinstance(template, Tensor) else result.numpy()
 
 
 def _intrinsics(K: ArrayLike, like: Tensor) -> Tensor:
     """``K`` as a tensor of ``like``'s float dtype and device, checked, shape (..., 3, 3)."""
+    import torch
+
     K = _as_tensor(K, "K")
     if K.dim() < 2 or K.shape[-2:] != (3, 3):
         raise ValueError(f"K: expected shape (..., 3, 3), got {tuple(K.shape)}")
@@ -86,6 +98,8 @@ def _check_depth(depth: Tensor) -> None:
 
 
 def _pixels_to_points(u: Tensor, v: Tensor, z: Tensor, K: Tensor) -> Tensor:
+    import torch
+
     fx, skew, cx = K[..., 0, 0], K[..., 0, 1], K[..., 0, 2]
     fy, cy = K[..., 1, 1], K[..., 1, 2]
     y = (v - cy) / fy
@@ -117,6 +131,8 @@ def backproject_depth(depth: ArrayLike, K: ArrayLike, mask: ArrayLike | None = N
         >>> backproject_depth(depth, DEFAULT_K)[0]  # pixel (0, 0)
         array([-1.1064935 , -0.82943726,  2.        ], dtype=float32)
     """
+    import torch
+
     d = _floating(_as_tensor(depth, "depth"), "depth", " of metres")
     if d.dim() != 2:
         raise ValueError(f"depth: expected shape (H, W), got {tuple(d.shape)}")
@@ -151,6 +167,8 @@ def depth_to_point_map(depth: ArrayLike, K: ArrayLike) -> ArrayLike:
     Raises:
         ValueError: wrong shapes or dtypes, negative depth, invalid ``K``.
     """
+    import torch
+
     d = _floating(_as_tensor(depth, "depth"), "depth", " of metres")
     if d.dim() < 2:
         raise ValueError(f"depth: expected shape (..., H, W), got {tuple(d.shape)}")
@@ -192,6 +210,8 @@ def project_points(points: ArrayLike, K: ArrayLike) -> ArrayLike:
         OpenCV pixels: the centre of column ``i`` is at ``u = i``; equal to
         ``cv2.projectPoints`` without distortion.
     """
+    import torch
+
     p = _floating(_as_tensor(points, "points"), "points")
     if p.dim() < 2 or p.shape[-1] != 3:
         raise ValueError(f"points: expected shape (..., N, 3), got {tuple(p.shape)}")
@@ -229,6 +249,8 @@ def crop_transform(box: ArrayLike, output_size: Sequence[int]) -> ArrayLike:
     Raises:
         ValueError: wrong shapes, empty or non-finite boxes, invalid sizes.
     """
+    import torch
+
     b = _as_tensor(box, "box")
     if not b.is_floating_point():
         b = b.to(torch.float64)

@@ -212,8 +212,6 @@ class DenseCorrespondence(pl.LightningModule):
             ``(scale (B,), R (B, 3, 3), t (B, 3), success (B,) bool)``; failed fits (too few
             points, too few inliers) have ``success`` False and NaN poses, and count as misses.
         """
-        from posenet.inference.dense_fitting import fit_nocs_similarity, fit_rigid, flatten_crop_grid
-
         mask_logits, prediction = self(batch["rgb"], batch["class_index"])
         normalized = self.decode_coordinates(prediction)
         points = batch["points"]

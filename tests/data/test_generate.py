@@ -188,3 +188,17 @@ def test_a_worker_that_cannot_start_raises_instead_of_hanging(tmp_path, tiny_con
     mesh.write_bytes(b"ply\ngarbage")
     with pytest.raises(SceneFormatError, match=mesh.name):
         generate_dataset(config, root, num_scenes=3, workers=2, progress=False)
+
+
+def test_the_renderer_side_does_not_import_torch(tmp_path, tiny_config):
+    # Every worker process imports these modules: without torch it starts about 2 s sooner.
+    config_path = tmp_path / "config.json"
+    config_path.write_text(json.dumps(_small(tiny_config)))
+    code = (
+        "import json, sys\n"
+        "from posenet.data.generate import generate_dataset\n"
+        f"generate_dataset(json.loads(open({str(config_path)!r}).read()), {str(tmp_path / 'out')!r}, "
+        "num_scenes=1, progress=False)\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
