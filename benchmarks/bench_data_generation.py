@@ -4,7 +4,7 @@
 
 The scenes are the issue's: 640x480 tabletop scenes of 5 labelled objects (plus 0-2 distractors)
 of the six NOCS categories, every label written to disk (rgb.png, labels.npz, meta.json), with
-both antialiasing modes of the lit pass (``render.antialiasing``: msaa, the default, and edges). The
+both antialiasing modes of the lit pass (``render.antialiasing``: edges, the default, and msaa). The
 procedural pool is 8 train + 2 held-out instances per category, so that every worker has met
 most models before the timed part (a model's first appearance costs a one-off ~15 ms of
 crease-aware normals).
@@ -45,7 +45,7 @@ QUICK_ARGS = (
 """Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
 
 
-def benchmark_config(antialiasing: str = "msaa") -> dict:
+def benchmark_config(antialiasing: str = "edges") -> dict:
     config = load_dataset_config("nocs")
     config["models"].update(train_instances=8, test_instances=2)
     config["scene"].update(num_objects=[5, 5])
@@ -139,7 +139,8 @@ def main() -> None:
     parser.add_argument("--short", type=int, default=20, help="scenes of the short run")
     parser.add_argument("--long", type=int, default=100, help="scenes of the long run")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--antialiasing", nargs="+", default=["msaa", "edges"], help="lit-pass modes to time")
+    parser.add_argument("--antialiasing", nargs="+", default=["edges", "msaa"],
+                        help="lit-pass modes to time; the stage profile uses the first")
     parser.add_argument("--profile-scenes", type=int, default=20)
     parser.add_argument("--profile-warmup", type=int, default=20)
     args = parser.parse_args()
