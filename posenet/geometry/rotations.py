@@ -94,7 +94,8 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
     whose two 3-vectors are not parallel for ``"rot6d"``, any 9-vector whose 3x3 matrix has
     rank at least 2 for ``"rot9d"`` (the projection onto SO(3) is then unique). Every mapping
     is differentiable; ``"rot9d"`` is the SVD projection of ``roma.special_procrustes``
-    (same values and gradients), whose backward pass is finite at an exact rotation.
+    (posenet's own faster backward pass on the CPU), whose backward pass is finite at an exact
+    rotation.
 
     Args:
         x: encodings, shape (..., D) with D = ``REPRESENTATIONS[representation]``.
@@ -175,10 +176,11 @@ _PROCRUSTES_GRADIENT_EPS = 1e-5
 class _SpecialProcrustes(torch.autograd.Function):
     """The rotation nearest to M in the Frobenius norm, U diag(1, 1, det(U V^T)) V^T.
 
-    Same values and gradients as ``roma.special_procrustes`` (checked against it in the tests)
-    at half the cost of a training step's forward and backward pass for 3x3 matrices: the
-    gradient is U K V^T with K = (X - X^T) / (s_i + s_j) and X = U^T G V, computed with 3x3
-    products instead of roma's general-dimension einsum.
+    The values and gradients of ``roma.special_procrustes(M, method="svd")`` (checked against
+    it in the tests) at 60% of the cost of its forward and backward pass for 3x3 matrices on
+    the CPU: the gradient is U K V^T with K = (X - X^T) / (s_i + s_j) and X = U^T G V, computed
+    with 3x3 products instead of roma's general-dimension einsum. Reverse mode only (no
+    forward-mode AD or vmap rule).
     """
 
     @staticmethod
@@ -195,13 +197,18 @@ class _SpecialProcrustes(torch.autograd.Function):
     @torch.autograd.function.once_differentiable
     def backward(ctx: Any, grad: Tensor) -> Tensor:
         U, S, Vh = ctx.saved_tensors
-        X = U.mT @ grad @ Vh.mT
-        pair_sum = S[..., :, None] + S[..., None, :]
-        K = (X - X.mT) * (pair_sum / (pair_sum.square() + _PROCRUSTES_GRADIENT_EPS**2))
-        return U @ K @ Vh
+        with torch.autocast(U.device.type, enabled=False):
+            X = U.mT @ grad.to(U.dtype) @ Vh.mT
+            pair_sum = S[..., :, None] + S[..., None, :]
+            K = (X - X.mT) * (pair_sum / (pair_sum.square() + _PROCRUSTES_GRADIENT_EPS**2))
+            return U @ K @ Vh
 
 
 def _special_procrustes(M: Tensor) -> Tensor:
+    if M.device.type != "cpu":
+        # Measured on the CPU only; batched 3x3 SVD is slow on GPUs, where roma's default
+        # (Horn's closed form) is kept.
+        return roma.special_procrustes(M)
     # Autocast would run the products in half precision.
     with torch.autocast(M.device.type, enabled=False):
         return _SpecialProcrustes.apply(M)

@@ -29,7 +29,11 @@ SCHEDULERS = ("cosine", "constant")
 
 
 def build_optimizer(
-    parameters: Iterable[nn.Parameter], name: str = "adam", lr: float = 1e-3, weight_decay: float = 0.0
+    parameters: Iterable[nn.Parameter],
+    name: str = "adam",
+    lr: float = 1e-3,
+    weight_decay: float = 0.0,
+    fused: bool = True,
 ) -> torch.optim.Optimizer:
     """Adam or AdamW over ``parameters``.
 
@@ -38,19 +42,36 @@ def build_optimizer(
         name: "adam" or "adamw".
         lr: learning rate.
         weight_decay: L2 penalty (adam) or decoupled weight decay (adamw).
+        fused: use torch's fused kernel where every parameter allows it (CPU or CUDA floating
+            tensors). Pass False under fp16 mixed precision: a fused optimizer unscales the
+            gradients itself, which Lightning's gradient clipping refuses.
     """
     if not lr > 0:
         raise ValueError(f"lr: expected a positive learning rate, got {lr}")
     parameters = list(parameters)
     # The fused kernel updates every tensor in one pass; torch's default on the CPU is a Python
     # loop over tensors, which costs more than the update itself for small models (measured:
-    # the rotation auto-encoder's step 4.0 -> 3.5 ms). It exists for CPU and CUDA only.
-    fused = all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in parameters) or None
+    # the rotation auto-encoder's step 4.0 -> 3.5 ms).
+    fused = fused and all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in parameters)
     if name == "adam":
-        return torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay, fused=fused)
-    if name == "adamw":
-        return torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=fused)
-    raise ValueError(f"optimizer: unknown name {name!r}; expected one of {list(OPTIMIZERS)}")
+        optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay, fused=fused or None)
+    elif name == "adamw":
+        optimizer = torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=fused or None)
+    else:
+        raise ValueError(f"optimizer: unknown name {name!r}; expected one of {list(OPTIMIZERS)}")
+    optimizer.register_load_state_dict_pre_hook(_keep_kernel_choice)
+    return optimizer
+
+
+def _keep_kernel_choice(optimizer: torch.optim.Optimizer, state_dict: dict) -> dict:
+    # A state dict carries its param groups' kernel flags: loading one saved by a differently
+    # built optimizer (a checkpoint from before fusing, or another precision) would switch this
+    # one's kernel, and a fused optimizer that is no longer fused fails under GradScaler.
+    state_dict = {**state_dict, "param_groups": [dict(group) for group in state_dict["param_groups"]]}
+    for group in state_dict["param_groups"]:
+        for key in ("fused", "foreach"):
+            group[key] = optimizer.defaults.get(key)
+    return state_dict
 
 
 def build_scheduler(
@@ -121,6 +142,9 @@ def configure_optimization(module: pl.LightningModule, options: Mapping[str, Any
     total_steps = trainer.max_steps if trainer.max_steps and trainer.max_steps > 0 else None
     if total_steps is None:
         total_steps = int(trainer.estimated_stepping_batches)
-    optim = build_optimizer(module.parameters(), o["optimizer"], float(o["lr"]), float(o["weight_decay"]))
+    # fp16 mixed precision steps through GradScaler, which cannot clip a fused optimizer's
+    # gradients; bf16 and full precision have no scaler.
+    fused = not str(trainer.precision).startswith("16")
+    optim = build_optimizer(module.parameters(), o["optimizer"], float(o["lr"]), float(o["weight_decay"]), fused)
     schedule = build_scheduler(optim, o["scheduler"], total_steps, int(o["warmup_steps"]))
     return {"optimizer": optim, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}

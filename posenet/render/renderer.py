@@ -554,7 +554,7 @@ class SceneRenderer:
         if antialiasing == "edges":
             edges = cv2.dilate(_edges(labels).astype(np.uint8), np.ones((2, 2), np.uint8))
             # A masked copy, not boolean indexing, which scans the whole mask twice (2 ms).
-            cv2.copyTo(cv2.GaussianBlur(rgb, (3, 3), 0.7), edges, rgb)
+            rgb = cv2.copyTo(cv2.GaussianBlur(rgb, (3, 3), 0.7), edges, rgb)
         return rgb
 
     def close(self) -> None:

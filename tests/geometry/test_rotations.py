@@ -193,6 +193,17 @@ def test_rot9d_gradient_equals_roma():
     torch.testing.assert_close(grad.reshape(-1, 3, 3), oracle, rtol=1e-9, atol=1e-9)
 
 
+def test_rot9d_backward_under_autocast_stays_in_float32():
+    x = torch.randn(256, 9, generator=torch.Generator().manual_seed(25))
+    weights = torch.randn(256, 3, 3, generator=torch.Generator().manual_seed(26))
+    a = x.clone().requires_grad_(True)
+    (reference,) = torch.autograd.grad((to_matrix(a, "rot9d") * weights).sum(), a)
+    b = x.clone().requires_grad_(True)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        (grad,) = torch.autograd.grad((to_matrix(b, "rot9d") * weights).sum(), b)
+    torch.testing.assert_close(grad, reference, rtol=1e-5, atol=1e-6)
+
+
 def test_euler_gradient_equals_roma():
     angles = torch.empty(2000, 3, dtype=torch.float64).uniform_(-4.0, 4.0, generator=torch.Generator().manual_seed(22))
     weights = torch.randn(2000, 3, 3, generator=torch.Generator().manual_seed(23), dtype=torch.float64)

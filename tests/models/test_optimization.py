@@ -62,3 +62,33 @@ def test_fused_optimizer_follows_torch_reference_loop(name, reference):
             opt.step()
     for p, q in zip(model.parameters(), twin.parameters()):
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+
+
+def test_resume_from_a_non_fused_checkpoint_keeps_the_fused_kernel():
+    # Checkpoints written before fusing carry fused=None in their param groups; loading one must
+    # not switch the optimizer's kernel (a half-switched fused Adam fails under GradScaler).
+    model = torch.nn.Linear(4, 2)
+    old = torch.optim.Adam(model.parameters(), lr=1e-3, foreach=False)
+    model(torch.ones(3, 4)).sum().backward()
+    old.step()
+    optimizer = build_optimizer(model.parameters(), "adam", lr=1e-3)
+    optimizer.load_state_dict(old.state_dict())
+    assert all(group["fused"] is True for group in optimizer.param_groups)
+    assert optimizer.state[model.weight]["step"] == old.state[model.weight]["step"]
+    optimizer.step()  # the fused kernel accepts the loaded state
+    plain = build_optimizer(model.parameters(), "adam", lr=1e-3, fused=False)
+    plain.load_state_dict(optimizer.state_dict())
+    assert all(group["fused"] is None for group in plain.param_groups)
+
+
+@pytest.mark.parametrize("precision, fused", [("32-true", True), ("bf16-mixed", True), ("16-mixed", None)])
+def test_fp16_mixed_precision_gets_the_unfused_optimizer(precision, fused):
+    # GradScaler cannot clip the gradients of a fused optimizer, which unscales them itself.
+    from types import SimpleNamespace
+
+    from posenet.models.optimization import configure_optimization
+
+    module = torch.nn.Linear(3, 3)
+    module.trainer = SimpleNamespace(max_steps=10, precision=precision)
+    optimizer = configure_optimization(module)["optimizer"]
+    assert optimizer.defaults["fused"] is fused
