@@ -61,9 +61,9 @@ def _slices_box(extent: tuple[slice, slice] | None) -> list[int]:
 
 
 def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
-                       translations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rows, columns and (F, 3) float32 object coordinates of the pixels with ``mask > 0``, in
-    row-major order; see :func:`object_coordinates`."""
+                       translations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows, columns, instance ids and (F, 3) float32 object coordinates of the pixels with
+    ``mask > 0``, in row-major order; see :func:`object_coordinates`."""
     depth = np.asarray(depth)
     mask = np.asarray(mask)
     if depth.shape != mask.shape or depth.ndim != 2:
@@ -91,7 +91,7 @@ def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
     ray_u = ((u - K[0, 2]) / K[0, 0]).astype(np.float32)
     ray_v = ((v - K[1, 2]) / K[1, 1]).astype(np.float32)
     direction = ray_u[:, None] * rows[:, 0] + ray_v[:, None] * rows[:, 1] + rows[:, 2]
-    return v, u, z[:, None] * direction - rows[:, 3]
+    return v, u, ids, z[:, None] * direction - rows[:, 3]
 
 
 def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
@@ -113,7 +113,7 @@ def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
         as ``p = z (R^T K^-1 [u, v, 1]) - R^T t`` in float32 (relative error ~1e-7: a tenth of
         a micrometre at a metre).
     """
-    v, u, points = _pixel_coordinates(depth, mask, K, rotations, translations)
+    v, u, _, points = _pixel_coordinates(depth, mask, K, rotations, translations)
     out = np.zeros((*np.shape(mask), 3), dtype=np.float32)
     out[v, u] = points
     return out
@@ -246,9 +246,9 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
             f"got {render.amodal.shape[0]}"
         )
     mask = instance_map.astype(np.uint8)
-    v, u, coords = _pixel_coordinates(render.depth, mask, scene.K, np.array([o.R for o in objects]).reshape(-1, 3, 3),
-                                      np.array([o.t for o in objects]).reshape(-1, 3))
-    ids = mask[v, u]
+    _, _, ids, coords = _pixel_coordinates(render.depth, mask, scene.K,
+                                           np.array([o.R for o in objects]).reshape(-1, 3, 3),
+                                           np.array([o.t for o in objects]).reshape(-1, 3))
     # Pixel counts and visible boxes of every instance in one pass each, rather than a
     # full-image comparison and three reductions per object.
     counts = np.bincount(ids, minlength=256)

@@ -23,14 +23,15 @@ LIGHT_KINDS = ("directional", "point", "spot")
 
 
 _IDENTITY = np.eye(3)
+# np.allclose(R @ R.T, I, atol=1e-6)'s elementwise bound, 1e-6 + 1e-5 |I|, without its 30 us.
+_ORTHONORMAL_TOLERANCE = 1e-6 + 1e-5 * _IDENTITY
 
 
 def _rotation(R: np.ndarray, name: str) -> np.ndarray:
     R = np.asarray(R, dtype=np.float64)
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         raise ValueError(f"{name}: expected a finite (3, 3) rotation matrix, got shape {R.shape}")
-    # A plain max-abs test: np.allclose costs 30 us, and every placed object passes here.
-    if not np.abs(R @ R.T - _IDENTITY).max() <= 1e-5 or np.linalg.det(R) < 0:
+    if not (np.abs(R @ R.T - _IDENTITY) <= _ORTHONORMAL_TOLERANCE).all() or np.linalg.det(R) < 0:
         raise ValueError(f"{name}: the matrix is not a rotation (R R^T != I or det(R) < 0)")
     return R
 
