@@ -32,15 +32,22 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-
 from benchmarks.harness import write_report
 from posenet.data import generate as generate_module
 from posenet.data import scene_format, synthesis
 from posenet.data.generate import generate_dataset, load_dataset_config
 
-
 QUICK_ARGS = (
-    "--short", "2", "--long", "4", "--workers", "1", "--profile-scenes", "2", "--profile-warmup", "1"
+    "--short",
+    "2",
+    "--long",
+    "4",
+    "--workers",
+    "1",
+    "--profile-scenes",
+    "2",
+    "--profile-warmup",
+    "1",
 )
 """Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
 
@@ -113,8 +120,16 @@ def stage_profile(config: dict, scenes: int, warmup: int, scratch: Path) -> dict
         return original
 
     originals = [
-        (synthesis, "sample_scene", timed(synthesis, "sample_scene", "scene sampling + randomisation")),
-        (synthesis, "compute_labels", timed(synthesis, "compute_labels", "labels (coords, boxes, handles)")),
+        (
+            synthesis,
+            "sample_scene",
+            timed(synthesis, "sample_scene", "scene sampling + randomisation"),
+        ),
+        (
+            synthesis,
+            "compute_labels",
+            timed(synthesis, "compute_labels", "labels (coords, boxes, handles)"),
+        ),
         (renderer, "render_labels", timed(renderer, "render_labels", "label pass + amodal passes")),
         (renderer, "render_rgb", timed(renderer, "render_rgb", "lit pass + compositing")),
         (scene_format, "write_png", timed(scene_format, "write_png", "rgb.png encoding")),
@@ -139,8 +154,12 @@ def main() -> None:
     parser.add_argument("--short", type=int, default=20, help="scenes of the short run")
     parser.add_argument("--long", type=int, default=100, help="scenes of the long run")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--antialiasing", nargs="+", default=["edges", "msaa"],
-                        help="lit-pass modes to time; the stage profile uses the first")
+    parser.add_argument(
+        "--antialiasing",
+        nargs="+",
+        default=["edges", "msaa"],
+        help="lit-pass modes to time; the stage profile uses the first",
+    )
     parser.add_argument("--profile-scenes", type=int, default=20)
     parser.add_argument("--profile-warmup", type=int, default=20)
     args = parser.parse_args()
@@ -151,26 +170,58 @@ def main() -> None:
             scratch = Path(tmp) / antialiasing
             scratch.mkdir()
             for workers in args.workers:
-                result = throughput(benchmark_config(antialiasing), workers, args.short, args.long, scratch)
-                rows.append([antialiasing, workers, result["marginal"], result["end_to_end"], result["cpu_ms"],
-                             result["capacity"], result["load"]])
+                result = throughput(
+                    benchmark_config(antialiasing), workers, args.short, args.long, scratch
+                )
+                rows.append(
+                    [
+                        antialiasing,
+                        workers,
+                        result["marginal"],
+                        result["end_to_end"],
+                        result["cpu_ms"],
+                        result["capacity"],
+                        result["load"],
+                    ]
+                )
         write_report(
             "data_generation",
-            ["antialiasing", "workers", "samples/s (steady)", "samples/s (end to end)", "CPU ms per sample",
-             "samples/s on free cores", "max load average"],
+            [
+                "antialiasing",
+                "workers",
+                "samples/s (steady)",
+                "samples/s (end to end)",
+                "CPU ms per sample",
+                "samples/s on free cores",
+                "max load average",
+            ],
             rows,
-            settings={"image_size": [480, 640], "objects": 5, "distractors": [0, 2], "short": args.short,
-                      "long": args.long, "cpu_count": os.cpu_count()},
+            settings={
+                "image_size": [480, 640],
+                "objects": 5,
+                "distractors": [0, 2],
+                "short": args.short,
+                "long": args.long,
+                "cpu_count": os.cpu_count(),
+            },
             target="at least 20 samples/s with workers=2 on 2 cores",
         )
-        profile = stage_profile(benchmark_config(args.antialiasing[0]), args.profile_scenes, args.profile_warmup,
-                                Path(tmp))
+        profile = stage_profile(
+            benchmark_config(args.antialiasing[0]),
+            args.profile_scenes,
+            args.profile_warmup,
+            Path(tmp),
+        )
         write_report(
             "data_generation_stages",
             ["stage", "CPU ms per scene"],
             [[k, v] for k, v in profile.items()],
-            settings={"scenes": args.profile_scenes, "warmup": args.profile_warmup,
-                      "antialiasing": args.antialiasing[0], "load_average": os.getloadavg()[0]},
+            settings={
+                "scenes": args.profile_scenes,
+                "warmup": args.profile_warmup,
+                "antialiasing": args.antialiasing[0],
+                "load_average": os.getloadavg()[0],
+            },
         )
 
 

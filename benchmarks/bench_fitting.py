@@ -368,7 +368,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         ],
         rows,
         settings=settings,
-        target="posenet >= 10x faster than numpy for 64 objects on 2 CPU cores, equal or better accuracy",
+        target="posenet >= 10x faster than numpy for 64 objects on 2 CPU cores, "
+        "equal or better accuracy",
     )
     with torch.inference_mode():
         rows = scaling_rows(args)

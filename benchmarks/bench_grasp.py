@@ -7,9 +7,9 @@ median wall time of ``synthesize_grasps`` (sampling, ray casting, contact re-cas
 fast collisions, emptiness) for ``--candidates`` grasps, the rate, the share of successful
 candidates at mu = 0.4 and 1.2, and the share rejected by each condition (a candidate can fail
 several): not in force closure at mu = 0.4, gripper in the object, gripper below the support
-plane, empty, and the success share without the plane (a free-floating object). A second table times the fast and the exact collision check
-and their agreement on the same 1,000 candidates. The issue's target: at least 1,000 labelled
-candidates per mesh in under 5 s on 2 CPU cores.
+plane, empty, and the success share without the plane (a free-floating object). A second table
+times the fast and the exact collision check and their agreement on the same 1,000 candidates.
+The issue's target: at least 1,000 labelled candidates per mesh in under 5 s on 2 CPU cores.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ from posenet.assets.procedural import make_instance
 from posenet.grasp.collision import collides_exact, collides_fast
 from posenet.grasp.synthesis import synthesize_grasps
 from posenet.grasp.target import GraspTarget
-
 
 QUICK_ARGS = ("--candidates", "50", "--repeats", "1")
 """Options of the smoke configuration that ``python -m benchmarks.run --quick`` uses."""
@@ -64,7 +63,9 @@ def main() -> None:
             grasps = synthesize_grasps(target, args.candidates, mode=mode, seed=0)
             cpu = time.process_time()
             seconds = time_call(
-                lambda: synthesize_grasps(target, args.candidates, mode=mode, seed=0),
+                lambda target=target, mode=mode: synthesize_grasps(
+                    target, args.candidates, mode=mode, seed=0
+                ),
                 repeats=args.repeats,
             )
             cpu = (time.process_time() - cpu) / (args.repeats + 1)
@@ -90,8 +91,8 @@ def main() -> None:
             )
         grasps = synthesize_grasps(target, args.candidates, seed=0, plane=None)
         arrays = (target, grasps.poses, grasps.widths, grasps.depths, grasps.gripper)
-        fast_seconds = time_call(lambda: collides_fast(*arrays), repeats=args.repeats)
-        exact_seconds = time_call(lambda: collides_exact(*arrays), repeats=1)
+        fast_seconds = time_call(lambda arrays=arrays: collides_fast(*arrays), repeats=args.repeats)
+        exact_seconds = time_call(lambda arrays=arrays: collides_exact(*arrays), repeats=1)
         agreement = float(np.mean(collides_fast(*arrays).object == collides_exact(*arrays).object))
         check_rows.append([name, len(grasps), fast_seconds, exact_seconds, agreement])
 

@@ -1,7 +1,8 @@
 """Learning curves: validation accuracy per class against training time (and steps).
 
     python -m benchmarks.bench_learning --name nocs_default --minutes 5,10,20,30 experiment=nocs
-    python -m benchmarks.bench_learning --name rgbd --minutes none --every-steps 250 experiment=nocs model.inputs=rgbd
+    python -m benchmarks.bench_learning --name rgbd --minutes none --every-steps 250 \
+        experiment=nocs model.inputs=rgbd
 
 Trains one experiment exactly as ``python train.py`` would (the remaining arguments are Hydra
 overrides of configs/train.yaml) and, at fixed points of *training* time (``--minutes``: the
@@ -52,7 +53,9 @@ def _accuracy_name(degrees: float, centimetres: float) -> str:
     return f"acc_{degrees:g}deg{centimetres:g}cm"
 
 
-def class_scores(rotation: torch.Tensor, translation: torch.Tensor, classes: torch.Tensor, names: dict[int, str]) -> dict[str, dict[str, float]]:
+def class_scores(
+    rotation: torch.Tensor, translation: torch.Tensor, classes: torch.Tensor, names: dict[int, str]
+) -> dict[str, dict[str, float]]:
     """Per-class and mean scores of per-crop errors.
 
     Args:
@@ -72,10 +75,15 @@ def class_scores(rotation: torch.Tensor, translation: torch.Tensor, classes: tor
         keep = classes == index
         row = {"count": int(keep.sum()), "median_rotation_deg": float(degrees[keep].median())}
         for d, c in THRESHOLDS:
-            row[_accuracy_name(d, c)] = float(((degrees[keep] <= d) & (centimetres[keep] <= c)).double().mean())
+            row[_accuracy_name(d, c)] = float(
+                ((degrees[keep] <= d) & (centimetres[keep] <= c)).double().mean()
+            )
         scores[names.get(index, str(index))] = row
     keys = [k for k in next(iter(scores.values())) if k != "count"]
-    scores["mean"] = {"count": int(classes.numel()), **{k: sum(s[k] for s in scores.values()) / len(scores) for k in keys}}
+    scores["mean"] = {
+        "count": int(classes.numel()),
+        **{k: sum(s[k] for s in scores.values()) / len(scores) for k in keys},
+    }
     return scores
 
 
@@ -116,7 +124,14 @@ class LearningCurve(pl.Callback):
     def on_train_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         self._start = time.perf_counter()
 
-    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, outputs: Any, batch: Any, batch_idx: int) -> None:
+    def on_train_batch_end(
+        self,
+        trainer: pl.Trainer,
+        pl_module: pl.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+    ) -> None:
         seconds = self.training_seconds()
         step = trainer.global_step
         due_time = self._next < len(self.points) and seconds >= self.points[self._next]
@@ -149,17 +164,28 @@ class LearningCurve(pl.Callback):
                 translation.append(t.cpu())
                 classes.append(batch["class_index"].cpu())
         pl_module.train(was_training)
-        scores = class_scores(torch.cat(rotation), torch.cat(translation), torch.cat(classes), self.names)
+        scores = class_scores(
+            torch.cat(rotation), torch.cat(translation), torch.cat(classes), self.names
+        )
         evaluation = time.perf_counter() - start
         self._paused += evaluation
-        self.curve.append({"minutes": seconds / 60.0, "step": int(trainer.global_step), "evaluation_s": evaluation, "scores": scores})
+        self.curve.append(
+            {
+                "minutes": seconds / 60.0,
+                "step": int(trainer.global_step),
+                "evaluation_s": evaluation,
+                "scores": scores,
+            }
+        )
         if self.on_point is not None:
             self.on_point(self)
         mean = scores["mean"]
         print(
             f"learning curve: {seconds / 60:.1f} min, step {trainer.global_step}: mean median "
             f"{mean['median_rotation_deg']:.1f} deg, 10deg5cm {100 * mean['acc_10deg5cm']:.1f}%  "
-            + " ".join(f"{n} {100 * s['acc_10deg5cm']:.0f}" for n, s in scores.items() if n != "mean"),
+            + " ".join(
+                f"{n} {100 * s['acc_10deg5cm']:.0f}" for n, s in scores.items() if n != "mean"
+            ),
             flush=True,
         )
 
@@ -183,8 +209,20 @@ def _plot(curve: list[dict[str, Any]], path: Path, title: str) -> None:
     for name in names:
         style = {"color": "black", "linewidth": 2.5} if name == "mean" else {}
         minutes = [p["minutes"] for p in curve]
-        axes[0].plot(minutes, [100 * p["scores"][name]["acc_10deg5cm"] for p in curve], marker="o", label=name, **style)
-        axes[1].plot(minutes, [p["scores"][name]["median_rotation_deg"] for p in curve], marker="o", label=name, **style)
+        axes[0].plot(
+            minutes,
+            [100 * p["scores"][name]["acc_10deg5cm"] for p in curve],
+            marker="o",
+            label=name,
+            **style,
+        )
+        axes[1].plot(
+            minutes,
+            [p["scores"][name]["median_rotation_deg"] for p in curve],
+            marker="o",
+            label=name,
+            **style,
+        )
     axes[0].set(xlabel="training minutes", ylabel="10deg5cm (%)", ylim=(0, 100), title=title)
     axes[1].set(xlabel="training minutes", ylabel="median rotation error (deg)", yscale="log")
     axes[1].legend(fontsize=8)
@@ -205,20 +243,39 @@ def summary_table(reports: list[dict[str, Any]]) -> str:
     for report in reports:
         for point in report["curve"]:
             classes += [n for n in point["scores"] if n != "mean" and n not in classes]
-    columns = ["run", "overrides", "step", "minutes", "s/step", "mean 10deg5cm", *classes, "mean median deg"]
+    columns = [
+        "run",
+        "overrides",
+        "step",
+        "minutes",
+        "s/step",
+        "mean 10deg5cm",
+        *classes,
+        "mean median deg",
+    ]
     rows = []
     for report in reports:
         name = report["name"].removeprefix("learning_")
-        overrides = " ".join(o for o in report.get("overrides", []) if not o.startswith(("paths.", "experiment=")))
+        overrides = " ".join(
+            o for o in report.get("overrides", []) if not o.startswith(("paths.", "experiment="))
+        )
         for point in report["curve"]:
             scores = point["scores"]
-            rows.append([
-                name, overrides, point["step"], round(point["minutes"], 1),
-                round(report.get("seconds_per_step") or float("nan"), 2),
-                round(100 * scores["mean"]["acc_10deg5cm"], 1),
-                *[round(100 * scores[c]["acc_10deg5cm"], 1) if c in scores else "" for c in classes],
-                round(scores["mean"]["median_rotation_deg"], 1),
-            ])
+            rows.append(
+                [
+                    name,
+                    overrides,
+                    point["step"],
+                    round(point["minutes"], 1),
+                    round(report.get("seconds_per_step") or float("nan"), 2),
+                    round(100 * scores["mean"]["acc_10deg5cm"], 1),
+                    *[
+                        round(100 * scores[c]["acc_10deg5cm"], 1) if c in scores else ""
+                        for c in classes
+                    ],
+                    round(scores["mean"]["median_rotation_deg"], 1),
+                ]
+            )
     return markdown_table(columns, rows)
 
 
@@ -228,7 +285,9 @@ def _minutes(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated minutes such as 5,10,20,30, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated minutes such as 5,10,20,30, got {text!r}"
+        ) from None
     if any(not math.isfinite(v) or v < 0 for v in values):
         raise argparse.ArgumentTypeError(f"expected non-negative minutes, got {text!r}")
     return values
@@ -238,15 +297,22 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--name", help="name of the curve (file names)")
     parser.add_argument(
-        "--summarize", nargs="+", metavar="JSON", type=Path,
+        "--summarize",
+        nargs="+",
+        metavar="JSON",
+        type=Path,
         help="print the table of these curves' JSON files instead of training",
     )
     parser.add_argument(
-        "--minutes", type=_minutes, default=[5.0, 10.0, 20.0, 30.0],
+        "--minutes",
+        type=_minutes,
+        default=[5.0, 10.0, 20.0, 30.0],
         help="training-time points, comma separated (5,10,20,30); 'none' for step points only",
     )
     parser.add_argument("--every-steps", type=int, default=0, help="also evaluate every N steps")
-    parser.add_argument("--max-batches", type=int, default=None, help="validation batches per evaluation")
+    parser.add_argument(
+        "--max-batches", type=int, default=None, help="validation batches per evaluation"
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of configs/train.yaml")
     args = parser.parse_args(argv)
     if args.summarize:
@@ -262,7 +328,12 @@ def main(argv: list[str] | None = None) -> None:
     from train import train
 
     output_dir = RESULTS_DIR / "learning_runs" / args.name
-    overrides = [f"paths.root_dir={REPO_ROOT}", f"paths.output_dir={output_dir}", "test=false", *args.overrides]
+    overrides = [
+        f"paths.root_dir={REPO_ROOT}",
+        f"paths.output_dir={output_dir}",
+        "test=false",
+        *args.overrides,
+    ]
     with initialize_config_dir(config_dir=str(REPO_ROOT / "configs"), version_base="1.3"):
         cfg = compose("train", overrides=overrides)
     with open_dict(cfg):
@@ -276,9 +347,18 @@ def main(argv: list[str] | None = None) -> None:
     wall = time.perf_counter()
 
     def report(curve: LearningCurve, global_step: int | None = None) -> None:
-        _write_curve(args.name, args.overrides, curve.curve, global_step, time.perf_counter() - wall, load_start)
+        _write_curve(
+            args.name,
+            args.overrides,
+            curve.curve,
+            global_step,
+            time.perf_counter() - wall,
+            load_start,
+        )
 
-    curve = LearningCurve(args.minutes, args.every_steps, args.max_batches, _class_names(cfg), on_point=report)
+    curve = LearningCurve(
+        args.minutes, args.every_steps, args.max_batches, _class_names(cfg), on_point=report
+    )
     result = train(cfg, extra_callbacks=[curve])
     report(curve, result["global_step"])
 
@@ -292,12 +372,31 @@ def _write_curve(
     load_start: tuple[float, float, float],
 ) -> None:
     """The JSON report, table and plot of a curve so far (``global_step`` None while training)."""
-    columns = ["minutes", "step", "class", "median rot (deg)", "5deg5cm (%)", "10deg5cm (%)", "10deg10cm (%)", "crops"]
+    columns = [
+        "minutes",
+        "step",
+        "class",
+        "median rot (deg)",
+        "5deg5cm (%)",
+        "10deg5cm (%)",
+        "10deg10cm (%)",
+        "crops",
+    ]
     rows = []
     for point in curve:
         for label, s in point["scores"].items():
-            rows.append([round(point["minutes"], 2), point["step"], label, s["median_rotation_deg"],
-                         100 * s["acc_5deg5cm"], 100 * s["acc_10deg5cm"], 100 * s["acc_10deg10cm"], s["count"]])
+            rows.append(
+                [
+                    round(point["minutes"], 2),
+                    point["step"],
+                    label,
+                    s["median_rotation_deg"],
+                    100 * s["acc_5deg5cm"],
+                    100 * s["acc_10deg5cm"],
+                    100 * s["acc_10deg10cm"],
+                    s["count"],
+                ]
+            )
     plot = RESULTS_DIR / f"learning_{name}.png"
     _plot(curve, plot, name)
     step_time = curve[-1]["minutes"] * 60.0 / max(1, curve[-1]["step"])

@@ -1,7 +1,8 @@
 """Training throughput per experiment: images per second (forward, backward and optimiser step) at
 the model's default resolution, and the share of a step's time spent waiting for data.
 
-    python -m benchmarks.bench_training [--experiments nocs coords direct rotation_pose rotation_sanity]
+    python -m benchmarks.bench_training
+        [--experiments nocs coords direct rotation_pose rotation_sanity]
         [--scenes 40] [--steps 30] [--repeats 5] [--threads 1] [--workers 1] [--devices cpu cuda]
 
 Each experiment's default configuration (configs/experiment/*.yaml) is composed as train.py
@@ -61,7 +62,9 @@ def _config(experiment: str, scenes: int, workers: int):
 
 
 def _to_device(batch: dict, device: torch.device) -> dict:
-    return {key: value.to(device) if torch.is_tensor(value) else value for key, value in batch.items()}
+    return {
+        key: value.to(device) if torch.is_tensor(value) else value for key, value in batch.items()
+    }
 
 
 def _step_function(model: torch.nn.Module, batch: dict, device: torch.device) -> tuple:
@@ -83,9 +86,13 @@ def _batch_size(batch: dict) -> int:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--experiments", nargs="+", default=list(EXPERIMENTS), choices=EXPERIMENTS)
-    parser.add_argument("--scenes", type=int, default=40, help="scenes of each generated benchmark dataset")
+    parser.add_argument(
+        "--scenes", type=int, default=40, help="scenes of each generated benchmark dataset"
+    )
     parser.add_argument("--steps", type=int, default=30, help="steps through the DataLoader")
-    parser.add_argument("--workers", type=int, default=1, help="DataLoader workers (data.num_workers)")
+    parser.add_argument(
+        "--workers", type=int, default=1, help="DataLoader workers (data.num_workers)"
+    )
     add_run_options(parser)
     args = parser.parse_args()
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -128,18 +135,40 @@ def main() -> None:
                 total += time.perf_counter() - start
             encoder = cfg.model.get("encoder", "mlp")
             crop = cfg.data.get("crop", {}).get("crop_size", "-")
-            rows.append([
-                experiment, cfg.model._target_.rsplit(".", 1)[-1], encoder, crop, size, str(device),
-                size / seconds, 1000.0 * seconds, 100.0 * waited / total, args.workers, args.threads,
-            ])
+            rows.append(
+                [
+                    experiment,
+                    cfg.model._target_.rsplit(".", 1)[-1],
+                    encoder,
+                    crop,
+                    size,
+                    str(device),
+                    size / seconds,
+                    1000.0 * seconds,
+                    100.0 * waited / total,
+                    args.workers,
+                    args.threads,
+                ]
+            )
     write_report(
         "training_throughput",
-        ["experiment", "model", "encoder", "input px", "batch", "device", "images/s", "step ms",
-         "data wait %", "workers", "threads"],
+        [
+            "experiment",
+            "model",
+            "encoder",
+            "input px",
+            "batch",
+            "device",
+            "images/s",
+            "step ms",
+            "data wait %",
+            "workers",
+            "threads",
+        ],
         rows,
         settings=settings,
-        notes="images/s: forward + backward + Adam step on a fixed batch (median); data wait: share "
-        "of wall time blocked on the DataLoader over --steps real training steps",
+        notes="images/s: forward + backward + Adam step on a fixed batch (median); data wait: "
+        "share of wall time blocked on the DataLoader over --steps real training steps",
     )
 
 

@@ -21,12 +21,22 @@ from typing import Any
 
 from posenet.atomic_io import write_atomic
 
-# POSENET_BENCHMARK_RESULTS redirects the JSON files (benchmarks.run --quick writes to results/quick).
+# POSENET_BENCHMARK_RESULTS redirects the JSON files (benchmarks.run --quick writes to
+# results/quick).
 RESULTS_DIR = Path(
     os.environ.get("POSENET_BENCHMARK_RESULTS", Path(__file__).resolve().parent / "results")
 )
-_LIBRARIES = ("torch", "numpy", "scipy", "open3d", "opencv-python-headless", "pyrender", "trimesh",
-              "roma", "lightning")
+_LIBRARIES = (
+    "torch",
+    "numpy",
+    "scipy",
+    "open3d",
+    "opencv-python-headless",
+    "pyrender",
+    "trimesh",
+    "roma",
+    "lightning",
+)
 
 
 def machine_info() -> dict[str, Any]:
@@ -68,8 +78,16 @@ def git_commit() -> str | None:
     """The checked-out commit of the repository (with ``-dirty`` when it has changes), or None."""
     root = Path(__file__).resolve().parents[1]
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
     return commit + ("-dirty" if dirty else "")
@@ -79,11 +97,15 @@ def command_line() -> str:
     """The command that runs this process, as a user would type it (``python -m module ...``)."""
     main = sys.modules.get("__main__")
     spec = getattr(main, "__spec__", None)
-    program = f"python -m {spec.name}" if spec is not None and spec.name else f"python {sys.argv[0]}"
+    program = (
+        f"python -m {spec.name}" if spec is not None and spec.name else f"python {sys.argv[0]}"
+    )
     return " ".join([program, *sys.argv[1:]])
 
 
-def time_call(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None) -> float:
+def time_call(
+    fn: Callable[[], Any], repeats: int = 5, warmup: int = 1, sync: Callable[[], None] | None = None
+) -> float:
     """Median wall time of ``fn()`` in seconds over ``repeats`` runs after ``warmup`` runs.
 
     Args:
@@ -108,7 +130,9 @@ def time_call(fn: Callable[[], Any], repeats: int = 5, warmup: int = 1, sync: Ca
     return statistics.median(times)
 
 
-def milliseconds_per_item(fn: Callable[[], Any], items: int, repeats: int, device: Any = "cpu") -> float:
+def milliseconds_per_item(
+    fn: Callable[[], Any], items: int, repeats: int, device: Any = "cpu"
+) -> float:
     """Median wall time of ``fn()`` (:func:`time_call`, one warm-up) per item, milliseconds.
 
     Args:
@@ -133,7 +157,9 @@ def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str
     return "\n".join(lines)
 
 
-def write_report(name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], **extra: Any) -> Path:
+def write_report(
+    name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], **extra: Any
+) -> Path:
     """Print the table and write benchmarks/results/<name>.json (atomically).
 
     Args:

@@ -11,7 +11,6 @@ from types import ModuleType
 
 import pytest
 import torch
-
 from training_setup import REPO_ROOT, TINY_DATASETS, FakeScenes, smoke_generate_config
 
 os.environ.setdefault("WANDB_MODE", "offline")
@@ -56,6 +55,13 @@ def tiny_datasets(tmp_path_factory) -> dict[str, Path]:
                 SceneDataset(path)
             except ValueError:  # missing or unfinished: the generator creates or completes it
                 generate = smoke_generate_config(experiment)
-                generate_dataset(generate.dataset, path, int(generate.num_scenes), seed=0, workers=1, progress=False)
+                generate_dataset(
+                    generate.dataset,
+                    path,
+                    int(generate.num_scenes),
+                    seed=0,
+                    workers=1,
+                    progress=False,
+                )
             paths[name] = path
     return paths

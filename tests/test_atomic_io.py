@@ -15,7 +15,7 @@ def test_write_atomic_writes_bytes_and_utf8_text_into_new_directories(tmp_path):
     assert write_atomic(target, b"\x00\x01\xff") == target
     assert target.read_bytes() == b"\x00\x01\xff"
     write_atomic(target, "größe\n")
-    assert target.read_bytes() == "größe\n".encode("utf-8")
+    assert target.read_bytes() == "größe\n".encode()
     assert os.listdir(target.parent) == ["file.bin"]
     # mkstemp's owner-only mode is widened to the ordinary one.
     assert stat.S_IMODE(target.stat().st_mode) == 0o644

@@ -29,14 +29,27 @@ def test_class_scores_on_a_hand_computed_case():
     assert scores["mean"]["median_rotation_deg"] == pytest.approx(12.0)
 
 
-def test_a_smoke_curve_evaluates_at_every_point_and_writes_its_files(tiny_datasets, tmp_path, monkeypatch):
+def test_a_smoke_curve_evaluates_at_every_point_and_writes_its_files(
+    tiny_datasets, tmp_path, monkeypatch
+):
     monkeypatch.setattr(harness, "RESULTS_DIR", tmp_path)
     monkeypatch.setattr(bench_learning, "RESULTS_DIR", tmp_path)
-    bench_learning.main([
-        "--name", "smoke", "--minutes", "none", "--every-steps", "2",
-        "experiment=nocs", "debug=smoke", "torch_threads=1", "model.inputs=rgbd",
-        f"data.sources.synthetic.root={tiny_datasets['nocs']}", "~callbacks.progress_bar",
-    ])
+    bench_learning.main(
+        [
+            "--name",
+            "smoke",
+            "--minutes",
+            "none",
+            "--every-steps",
+            "2",
+            "experiment=nocs",
+            "debug=smoke",
+            "torch_threads=1",
+            "model.inputs=rgbd",
+            f"data.sources.synthetic.root={tiny_datasets['nocs']}",
+            "~callbacks.progress_bar",
+        ]
+    )
     report = json.loads((tmp_path / "learning_smoke.json").read_text())
     assert [p["step"] for p in report["curve"]] == [2, 4]
     assert report["commit"] and report["command"].startswith("python")
@@ -50,11 +63,20 @@ def test_a_smoke_curve_evaluates_at_every_point_and_writes_its_files(tiny_datase
 def test_a_time_budget_stops_the_run_before_its_last_step(tiny_datasets, tmp_path, monkeypatch):
     monkeypatch.setattr(harness, "RESULTS_DIR", tmp_path)
     monkeypatch.setattr(bench_learning, "RESULTS_DIR", tmp_path)
-    bench_learning.main([
-        "--name", "budget", "--minutes", "0",
-        "experiment=nocs", "debug=smoke", "torch_threads=1", "trainer.max_steps=50",
-        f"data.sources.synthetic.root={tiny_datasets['nocs']}", "~callbacks.progress_bar",
-    ])
+    bench_learning.main(
+        [
+            "--name",
+            "budget",
+            "--minutes",
+            "0",
+            "experiment=nocs",
+            "debug=smoke",
+            "torch_threads=1",
+            "trainer.max_steps=50",
+            f"data.sources.synthetic.root={tiny_datasets['nocs']}",
+            "~callbacks.progress_bar",
+        ]
+    )
     report = json.loads((tmp_path / "learning_budget.json").read_text())
     assert report["global_step"] == 1 and [p["step"] for p in report["curve"]] == [1]
     assert report["finished"]

@@ -125,6 +125,7 @@ def test_bop_options_reach_the_scoring_and_vsd_renders_the_targets(eval_module, 
         assert metrics["summary"][name] == pytest.approx((total - 1) / total), name
     assert "AR (VSD, MSSD, MSPD; BOP) %" in result["table"]
 
+
 def test_ground_truth_as_nocs_predictions_scores_one_on_every_ap_in_both_modes(
     eval_module, datasets, tmp_path
 ):

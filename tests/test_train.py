@@ -11,8 +11,8 @@ import torch
 from hydra.errors import ConfigCompositionException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
-
 from training_setup import compose_train_config
+
 from posenet.geometry.rotations import REPRESENTATIONS
 from posenet.reports.run_files import load_run_config, load_test_errors
 
@@ -45,10 +45,14 @@ def test_every_experiment_composes_and_instantiates(experiment, debug, tmp_path)
 @pytest.mark.parametrize("representation", sorted(REPRESENTATIONS))
 @pytest.mark.parametrize("experiment", ["rotation_sanity", "rotation_pose"])
 def test_the_sweep_composes_for_every_representation(experiment, representation, tmp_path):
-    cfg = compose_train_config([f"experiment={experiment}", f"model.rotation={representation}"], tmp_path)
+    cfg = compose_train_config(
+        [f"experiment={experiment}", f"model.rotation={representation}"], tmp_path
+    )
     model = instantiate(cfg.model)
     head = model.head if experiment == "rotation_sanity" else model.rotation_head
-    assert head.representation == representation and head.dimension == REPRESENTATIONS[representation]
+    assert (
+        head.representation == representation and head.dimension == REPRESENTATIONS[representation]
+    )
     assert "test_errors" in cfg.callbacks
 
 
@@ -64,8 +68,12 @@ def test_gpu_experiments_compose(experiment, tmp_path):
 
 @pytest.mark.parametrize(
     "group, expected",
-    [("gpu", {"accelerator": "gpu", "precision": "32-true"}), ("ddp", {"strategy": "ddp", "sync_batchnorm": True}),
-     ("bf16", {"accelerator": "gpu", "precision": "bf16-mixed"}), ("fp16", {"precision": "16-mixed"})],
+    [
+        ("gpu", {"accelerator": "gpu", "precision": "32-true"}),
+        ("ddp", {"strategy": "ddp", "sync_batchnorm": True}),
+        ("bf16", {"accelerator": "gpu", "precision": "bf16-mixed"}),
+        ("fp16", {"precision": "16-mixed"}),
+    ],
 )
 def test_trainer_variants_compose(group, expected, tmp_path):
     cfg = compose_train_config(["experiment=nocs", f"trainer={group}"], tmp_path)
@@ -93,8 +101,14 @@ def test_a_config_typo_fails_with_hydras_message_naming_the_key(tmp_path):
 
 
 def test_an_unknown_representation_fails_before_any_data_is_made(train_module, tmp_path):
-    cfg = compose_train_config(["experiment=direct", "debug=smoke", "model.rotation=quat"], tmp_path / "run", tmp_path / "data")
-    with pytest.raises(ValueError, match=r"quat.*\['axis_angle', 'euler', 'quaternion', 'rot6d', 'rot9d'\]"):
+    cfg = compose_train_config(
+        ["experiment=direct", "debug=smoke", "model.rotation=quat"],
+        tmp_path / "run",
+        tmp_path / "data",
+    )
+    with pytest.raises(
+        ValueError, match=r"quat.*\['axis_angle', 'euler', 'quaternion', 'rot6d', 'rot9d'\]"
+    ):
         train_module.train(cfg)
     assert not (tmp_path / "data").exists()
 
@@ -102,7 +116,12 @@ def test_an_unknown_representation_fails_before_any_data_is_made(train_module, t
 def test_a_missing_dataset_that_cannot_be_generated_names_the_path(train_module, tmp_path):
     missing = tmp_path / "nowhere"
     cfg = compose_train_config(
-        ["experiment=coords", "debug=smoke", f"data.sources.synthetic.root={missing}", "~data.sources.synthetic.generate"],
+        [
+            "experiment=coords",
+            "debug=smoke",
+            f"data.sources.synthetic.root={missing}",
+            "~data.sources.synthetic.generate",
+        ],
         tmp_path / "run",
     )
     with pytest.raises(ValueError, match=f"{missing}.*no 'generate' entry"):
@@ -110,20 +129,29 @@ def test_a_missing_dataset_that_cannot_be_generated_names_the_path(train_module,
 
 
 def test_a_missing_checkpoint_names_the_path(train_module, tmp_path):
-    cfg = compose_train_config(["experiment=rotation_sanity", f"ckpt_path={tmp_path / 'gone.ckpt'}"], tmp_path)
+    cfg = compose_train_config(
+        ["experiment=rotation_sanity", f"ckpt_path={tmp_path / 'gone.ckpt'}"], tmp_path
+    )
     with pytest.raises(ValueError, match="gone.ckpt"):
         train_module.train(cfg)
 
 
 def _sanity(tmp_path: Path, name: str, *extra: str):
     overrides = [
-        "experiment=rotation_sanity", "trainer.max_steps=6", "trainer.val_check_interval=3",
-        "trainer.log_every_n_steps=1", "data.val_size=64", "data.test_size=256", *extra,
+        "experiment=rotation_sanity",
+        "trainer.max_steps=6",
+        "trainer.val_check_interval=3",
+        "trainer.log_every_n_steps=1",
+        "data.val_size=64",
+        "data.test_size=256",
+        *extra,
     ]
     return compose_train_config(overrides, tmp_path / name)
 
 
-def test_rotation_sanity_run_writes_its_config_errors_and_checkpoint(train_module, tmp_path, capsys):
+def test_rotation_sanity_run_writes_its_config_errors_and_checkpoint(
+    train_module, tmp_path, capsys
+):
     result = train_module.train(_sanity(tmp_path, "a", "model.rotation=rot9d"))
     out = tmp_path / "a"
     assert f"checkpoint: {out / 'checkpoints' / 'last.ckpt'}" in capsys.readouterr().out
@@ -144,10 +172,16 @@ def test_rotation_sanity_run_writes_its_config_errors_and_checkpoint(train_modul
 
 
 def test_same_seed_same_metrics_and_another_seed_differs(train_module, tmp_path):
-    runs = {name: train_module.train(_sanity(tmp_path, name, f"seed={seed}")) for name, seed in (("a", 0), ("b", 0), ("c", 1))}
+    runs = {
+        name: train_module.train(_sanity(tmp_path, name, f"seed={seed}"))
+        for name, seed in (("a", 0), ("b", 0), ("c", 1))
+    }
     errors = {name: load_test_errors(tmp_path / name / "test_errors.npz")[0] for name in runs}
     np.testing.assert_array_equal(errors["a"], errors["b"])
-    assert runs["a"]["metrics"]["test/rotation_error_deg"] == runs["b"]["metrics"]["test/rotation_error_deg"]
+    assert (
+        runs["a"]["metrics"]["test/rotation_error_deg"]
+        == runs["b"]["metrics"]["test/rotation_error_deg"]
+    )
     assert not np.array_equal(errors["a"], errors["c"])
 
 
@@ -155,18 +189,28 @@ def test_resume_continues_the_step_count(train_module, tmp_path):
     first = train_module.train(_sanity(tmp_path, "first", "trainer.max_steps=4", "test=false"))
     assert first["global_step"] == 4
     second = train_module.train(
-        _sanity(tmp_path, "second", "trainer.max_steps=8", f"ckpt_path={first['checkpoint']}", "test=false")
+        _sanity(
+            tmp_path,
+            "second",
+            "trainer.max_steps=8",
+            f"ckpt_path={first['checkpoint']}",
+            "test=false",
+        )
     )
     assert second["global_step"] == 8
     checkpoint = torch.load(first["checkpoint"], map_location="cpu", weights_only=True)
-    assert checkpoint["global_step"] == 4  # last.ckpt holds the final state, not the last validation
+    assert (
+        checkpoint["global_step"] == 4
+    )  # last.ckpt holds the final state, not the last validation
     steps = _metrics_steps(tmp_path / "second", "train/loss")
     assert len(steps) == 4 and max(steps) == 7
     # The cosine schedule continues too: the learning rate at the end is the full run's.
     assert second["trainer"].optimizers[0].param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
 
 
-SMOKE_RUNS = [("nocs", "rot6d"), ("coords", "rot6d")] + [("direct", r) for r in sorted(REPRESENTATIONS)]
+SMOKE_RUNS = [("nocs", "rot6d"), ("coords", "rot6d")] + [
+    ("direct", r) for r in sorted(REPRESENTATIONS)
+]
 
 
 @pytest.mark.slow
@@ -174,7 +218,11 @@ SMOKE_RUNS = [("nocs", "rot6d"), ("coords", "rot6d")] + [("direct", r) for r in 
 @pytest.mark.parametrize("experiment, representation", SMOKE_RUNS)
 def test_smoke_fit(train_module, tiny_datasets, tmp_path, experiment, representation):
     dataset = tiny_datasets["nocs" if experiment == "nocs" else "instance"]
-    overrides = [f"experiment={experiment}", "debug=smoke", f"data.sources.synthetic.root={dataset}"]
+    overrides = [
+        f"experiment={experiment}",
+        "debug=smoke",
+        f"data.sources.synthetic.root={dataset}",
+    ]
     if experiment == "direct":
         overrides += [f"model.rotation={representation}", "model.encoder=small"]
     result = train_module.train(compose_train_config(overrides, tmp_path))
@@ -182,16 +230,26 @@ def test_smoke_fit(train_module, tiny_datasets, tmp_path, experiment, representa
     assert Path(result["checkpoint"]).is_file()
     metrics = result["metrics"]
     assert np.isfinite(metrics["train/loss"])
-    assert {"val/acc_10deg10cm", "test/acc_10deg10cm", "test/acc_5deg5cm", "test/failure_rate"} <= set(metrics)
+    assert {
+        "val/acc_10deg10cm",
+        "test/acc_10deg10cm",
+        "test/acc_5deg5cm",
+        "test/failure_rate",
+    } <= set(metrics)
 
     # The checkpoint reloads to the same predictions.
     model = result["model"].eval()
     reloaded = type(model).load_from_checkpoint(result["checkpoint"]).eval()
     batch = next(iter(result["datamodule"].val_dataloader()))
     with torch.no_grad():
-        if hasattr(model, "predict"):  # dense models read their inputs (depth included) from the batch
+        if hasattr(
+            model, "predict"
+        ):  # dense models read their inputs (depth included) from the batch
             outputs = model.predict(batch), reloaded.predict(batch)
         else:
-            outputs = model(batch["rgb"], batch["class_index"]), reloaded(batch["rgb"], batch["class_index"])
+            outputs = (
+                model(batch["rgb"], batch["class_index"]),
+                reloaded(batch["rgb"], batch["class_index"]),
+            )
         for a, b in zip(*outputs):
             torch.testing.assert_close(a, b)

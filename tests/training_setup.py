@@ -50,7 +50,9 @@ class FakeScenes:
     colours, a shared 0.1 x 0.08 x 0.06 m box model per obj_id and random poses.
     """
 
-    def __init__(self, num_scenes: int = 3, size: tuple[int, int] = (120, 160), seed: int = 0) -> None:
+    def __init__(
+        self, num_scenes: int = 3, size: tuple[int, int] = (120, 160), seed: int = 0
+    ) -> None:
         import numpy as np
         import trimesh
         from scipy.spatial.transform import Rotation
@@ -63,8 +65,13 @@ class FakeScenes:
         self.K = np.array([[150.0, 0.0, (W - 1) / 2], [0.0, 150.0, (H - 1) / 2], [0.0, 0.0, 1.0]])
         self.models = {
             1: ObjectModel("box_a", 1, trimesh.creation.box((0.1, 0.08, 0.06)), category="laptop"),
-            2: ObjectModel("can_b", 2, trimesh.creation.cylinder(0.03, 0.1, sections=32), category="can",
-                           symmetry=Symmetry.about_axis((0.0, 0.0, 1.0))),
+            2: ObjectModel(
+                "can_b",
+                2,
+                trimesh.creation.cylinder(0.03, 0.1, sections=32),
+                category="can",
+                symmetry=Symmetry.about_axis((0.0, 0.0, 1.0)),
+            ),
         }
         rng = np.random.default_rng(seed)
         self.items = []
@@ -76,24 +83,46 @@ class FakeScenes:
             coords = np.zeros((H, W, 3), dtype=np.float32)
             rgb = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
             objects = []
-            for instance, (obj_id, (x, y, w, h)) in enumerate([(1, (20, 15, 40, 30)), (2, (90, 50, 30, 45))], 1):
+            for instance, (obj_id, (x, y, w, h)) in enumerate(
+                [(1, (20, 15, 40, 30)), (2, (90, 50, 30, 45))], 1
+            ):
                 x, y = x + int(rng.integers(0, 10)), y + int(rng.integers(0, 10))
                 mask[y : y + h, x : x + w] = instance
                 R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
                 t = points[y + h // 2, x + w // 2].astype(np.float64)
                 coords[y : y + h, x : x + w] = (points[y : y + h, x : x + w] - t) @ R
                 model = self.models[obj_id]
-                objects.append({
-                    "instance_id": instance, "category": model.category, "obj_id": obj_id, "name": model.name,
-                    "R": R, "t": t, "scale": model.diagonal, "size": model.extents, "center": model.center,
-                    "symmetry": model.symmetry, "handle_visible": None, "visib_fract": 0.9,
-                    "bbox_visib": [x, y, w, h], "bbox_obj": [x, y, w, h],
-                })
+                objects.append(
+                    {
+                        "instance_id": instance,
+                        "category": model.category,
+                        "obj_id": obj_id,
+                        "name": model.name,
+                        "R": R,
+                        "t": t,
+                        "scale": model.diagonal,
+                        "size": model.extents,
+                        "center": model.center,
+                        "symmetry": model.symmetry,
+                        "handle_visible": None,
+                        "visib_fract": 0.9,
+                        "bbox_visib": [x, y, w, h],
+                        "bbox_obj": [x, y, w, h],
+                    }
+                )
             nocs = np.zeros_like(coords)
-            self.items.append({
-                "rgb": rgb, "depth": depth, "mask": mask, "coords": coords, "nocs": nocs, "K": self.K,
-                "objects": objects, "scene_id": scene,
-            })
+            self.items.append(
+                {
+                    "rgb": rgb,
+                    "depth": depth,
+                    "mask": mask,
+                    "coords": coords,
+                    "nocs": nocs,
+                    "K": self.K,
+                    "objects": objects,
+                    "scene_id": scene,
+                }
+            )
 
     def __len__(self) -> int:
         return len(self.items)

@@ -29,9 +29,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from posenet.atomic_io import write_atomic
 from posenet.assets.categories import category_id
 from posenet.assets.model import ObjectModel
+from posenet.atomic_io import write_atomic
 from posenet.geometry.symmetry import Symmetry
 
 __all__ = [

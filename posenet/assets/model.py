@@ -54,15 +54,21 @@ class ObjectModel:
 
     def __post_init__(self) -> None:
         if not isinstance(self.mesh, trimesh.Trimesh):
-            raise ValueError(f"mesh of {self.name!r}: expected a trimesh.Trimesh, got {type(self.mesh).__name__}")
+            raise ValueError(
+                f"mesh of {self.name!r}: expected a trimesh.Trimesh, got {type(self.mesh).__name__}"
+            )
         if len(self.mesh.faces) == 0 or len(self.mesh.vertices) < 3:
             raise ValueError(f"mesh of {self.name!r}: the mesh has no triangles")
         if not np.all(np.isfinite(self.mesh.vertices)):
             raise ValueError(f"mesh of {self.name!r}: vertices contain NaN or infinite values")
         if int(self.obj_id) < 1:
-            raise ValueError(f"obj_id of {self.name!r}: expected a positive integer, got {self.obj_id}")
+            raise ValueError(
+                f"obj_id of {self.name!r}: expected a positive integer, got {self.obj_id}"
+            )
         if self.split not in ("train", "test", "all"):
-            raise ValueError(f"split of {self.name!r}: expected 'train', 'test' or 'all', got {self.split!r}")
+            raise ValueError(
+                f"split of {self.name!r}: expected 'train', 'test' or 'all', got {self.split!r}"
+            )
         bounds = np.asarray(self.mesh.bounds, dtype=np.float64)
         self._center = 0.5 * (bounds[0] + bounds[1])
         self._extents = bounds[1] - bounds[0]
@@ -132,7 +138,8 @@ class ObjectModel:
         return self.diagonal, R, R @ self._center + np.asarray(t, dtype=np.float64)
 
     def sample_points(self, count: int, seed: int = 0) -> np.ndarray:
-        """``count`` points sampled uniformly on the surface, reproducible for a seed, (count, 3)."""
+        """``count`` points sampled uniformly on the surface, reproducible for a seed,
+        (count, 3)."""
         if count < 1:
             raise ValueError(f"count: expected a positive number of points, got {count}")
         points, _ = trimesh.sample.sample_surface(self.mesh, count, seed=seed)

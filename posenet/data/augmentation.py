@@ -44,10 +44,17 @@ class ColorAugmentation:
         noise_probability: float = 0.3,
         noise_sigma: float = 0.02,
     ) -> None:
-        for name, p in (("blur_probability", blur_probability), ("noise_probability", noise_probability)):
+        for name, p in (
+            ("blur_probability", blur_probability),
+            ("noise_probability", noise_probability),
+        ):
             if not 0.0 <= p <= 1.0:
                 raise ValueError(f"{name}: expected a probability in [0, 1], got {p}")
-        for name, j in (("brightness", brightness), ("contrast", contrast), ("saturation", saturation)):
+        for name, j in (
+            ("brightness", brightness),
+            ("contrast", contrast),
+            ("saturation", saturation),
+        ):
             if not 0.0 <= j < 1.0:
                 raise ValueError(f"{name}: expected a jitter in [0, 1), got {j}")
         if not 0.0 <= hue <= 0.5:
@@ -57,7 +64,12 @@ class ColorAugmentation:
             raise ValueError(f"blur_sigma: expected 0 < min <= max, got {tuple(blur_sigma)}")
         if noise_sigma < 0:
             raise ValueError(f"noise_sigma: expected >= 0, got {noise_sigma}")
-        self.brightness, self.contrast, self.saturation, self.hue = brightness, contrast, saturation, hue
+        self.brightness, self.contrast, self.saturation, self.hue = (
+            brightness,
+            contrast,
+            saturation,
+            hue,
+        )
         self.blur_probability, self.blur_sigma = blur_probability, (low, high)
         self.noise_probability, self.noise_sigma = noise_probability, noise_sigma
 
@@ -72,7 +84,10 @@ class ColorAugmentation:
             the augmented image, float in [0, 1], shape (3, H, W).
         """
         if image.dim() != 3 or image.shape[0] != 3 or not image.is_floating_point():
-            raise ValueError(f"image: expected a float RGB tensor of shape (3, H, W), got {tuple(image.shape)} {image.dtype}")
+            raise ValueError(
+                "image: expected a float RGB tensor of shape (3, H, W), "
+                f"got {tuple(image.shape)} {image.dtype}"
+            )
         generator = torch.Generator().manual_seed(int(seed) % (2**63))
         u = torch.rand(7, generator=generator, dtype=torch.float64).tolist()
 
@@ -88,5 +103,7 @@ class ColorAugmentation:
             low, high = self.blur_sigma
             out = F.gaussian_blur(out, kernel_size=[5, 5], sigma=[low + (high - low) * u[5]])
         if u[6] < self.noise_probability and self.noise_sigma > 0:
-            out = out + self.noise_sigma * torch.randn(out.shape, generator=generator, dtype=out.dtype)
+            out = out + self.noise_sigma * torch.randn(
+                out.shape, generator=generator, dtype=out.dtype
+            )
         return out.clamp(0.0, 1.0)

@@ -3,12 +3,13 @@
 Export layout::
 
     out/camera.json                     cx, cy, fx, fy, width, height, depth_scale
-    out/models/                         obj_{obj_id:06d}.ply (mm) + models_info.json (write_bop_models)
+    out/models/                         obj_{obj_id:06d}.ply (mm) + models_info.json
+                                        (write_bop_models)
     out/{split}/{bop_scene:06d}/
         scene_camera.json               {im_id: {cam_K (row-major 9), depth_scale}}
         scene_gt.json                   {im_id: [{obj_id, cam_R_m2c (row-major 9), cam_t_m2c (mm)}]}
-        scene_gt_info.json              {im_id: [{bbox_obj, bbox_visib, px_count_all, px_count_valid,
-                                                  px_count_visib, visib_fract}]}
+        scene_gt_info.json              {im_id: [{bbox_obj, bbox_visib, px_count_all,
+                                                  px_count_valid, px_count_visib, visib_fract}]}
         rgb/{im_id:06d}.png
         depth/{im_id:06d}.png           uint16, depth in mm = value * depth_scale
         mask/{im_id:06d}_{gt_id:06d}.png         amodal mask (255 = object)
@@ -35,7 +36,14 @@ import numpy as np
 from posenet.assets.model import ObjectModel
 from posenet.data.dataset import SceneDataset, nocs_from_coords
 from posenet.data.labels import bounding_box, object_coordinates
-from posenet.data.scene_format import SPLIT_NAMES, SceneFormatError, read_json, read_rgb, write_json, write_png
+from posenet.data.scene_format import (
+    SPLIT_NAMES,
+    SceneFormatError,
+    read_json,
+    read_rgb,
+    write_json,
+    write_png,
+)
 
 __all__ = ["IMAGES_PER_SCENE", "BopScenes", "export_bop"]
 
@@ -67,14 +75,27 @@ def export_bop(root: str | Path, output_dir: str | Path) -> Path:
     write_bop_models(list(dataset.models.values()), out / "models")
     H, W = dataset.info["image_size"]
     K = np.asarray(dataset.info["K"])
-    write_json(out / "camera.json", {"cx": K[0, 2], "cy": K[1, 2], "fx": K[0, 0], "fy": K[1, 1],
-                                     "width": W, "height": H, "depth_scale": 0.1})
+    write_json(
+        out / "camera.json",
+        {
+            "cx": K[0, 2],
+            "cy": K[1, 2],
+            "fx": K[0, 0],
+            "fy": K[1, 1],
+            "width": W,
+            "height": H,
+            "depth_scale": 0.1,
+        },
+    )
     splits = dataset.info["splits"]["scenes"]
     for split in SPLIT_NAMES:
         scenes = [i for i in range(len(splits)) if splits[i] == split]
         for start in range(0, len(scenes), IMAGES_PER_SCENE):
-            _export_bop_scene(dataset, scenes[start : start + IMAGES_PER_SCENE],
-                              out / split / f"{start // IMAGES_PER_SCENE:06d}")
+            _export_bop_scene(
+                dataset,
+                scenes[start : start + IMAGES_PER_SCENE],
+                out / split / f"{start // IMAGES_PER_SCENE:06d}",
+            )
     return out
 
 
@@ -86,7 +107,9 @@ def _export_bop_scene(dataset, native_ids: Sequence[int], directory: Path) -> No
     for im_id, scene in enumerate(native_ids):
         item = dataset[position[scene]]
         scale = _depth_scale(item["depth"])
-        write_png(directory / "rgb" / f"{im_id:06d}.png", cv2.cvtColor(item["rgb"], cv2.COLOR_RGB2BGR))
+        write_png(
+            directory / "rgb" / f"{im_id:06d}.png", cv2.cvtColor(item["rgb"], cv2.COLOR_RGB2BGR)
+        )
         depth = np.clip(np.rint(item["depth"] * _MM / scale), 0, 65535).astype(np.uint16)
         write_png(directory / "depth" / f"{im_id:06d}.png", depth)
         cameras[str(im_id)] = {"cam_K": item["K"].reshape(-1).tolist(), "depth_scale": scale}
@@ -97,16 +120,23 @@ def _export_bop_scene(dataset, native_ids: Sequence[int], directory: Path) -> No
             name = f"{im_id:06d}_{gt_id:06d}.png"
             write_png(directory / "mask" / name, amodal.astype(np.uint8) * 255)
             write_png(directory / "mask_visib" / name, visible.astype(np.uint8) * 255)
-            gt.append({"obj_id": int(obj["obj_id"]), "cam_R_m2c": obj["R"].reshape(-1).tolist(),
-                       "cam_t_m2c": (obj["t"] * _MM).tolist()})
-            info.append({
-                "bbox_obj": list(obj["bbox_obj"]),
-                "bbox_visib": list(obj["bbox_visib"]),
-                "px_count_all": int(amodal.sum()),
-                "px_count_valid": int((visible & (item["depth"] > 0)).sum()),
-                "px_count_visib": int(visible.sum()),
-                "visib_fract": float(obj["visib_fract"]),
-            })
+            gt.append(
+                {
+                    "obj_id": int(obj["obj_id"]),
+                    "cam_R_m2c": obj["R"].reshape(-1).tolist(),
+                    "cam_t_m2c": (obj["t"] * _MM).tolist(),
+                }
+            )
+            info.append(
+                {
+                    "bbox_obj": list(obj["bbox_obj"]),
+                    "bbox_visib": list(obj["bbox_visib"]),
+                    "px_count_all": int(amodal.sum()),
+                    "px_count_valid": int((visible & (item["depth"] > 0)).sum()),
+                    "px_count_visib": int(visible.sum()),
+                    "visib_fract": float(obj["visib_fract"]),
+                }
+            )
         gts[str(im_id)] = gt
         infos[str(im_id)] = info
     write_json(directory / "scene_camera.json", cameras)
@@ -146,12 +176,18 @@ class BopScenes:
                 scenes = sorted(p.parent for p in root.glob("*/*/scene_gt.json"))
         if not scenes:
             raise ValueError(
-                f"root: {str(root)!r} is neither a posenet dataset (no dataset.json) nor a BOP dataset "
-                f"(no scene_gt.json{' in split ' + repr(split) if split else ''})"
+                f"root: {str(root)!r} is neither a posenet dataset (no dataset.json) nor a BOP "
+                f"dataset (no scene_gt.json{' in split ' + repr(split) if split else ''})"
             )
         self.root = root
-        self.models_dir = next((base / "models" for base in (root, root.parent, root.parent.parent)
-                                if (base / "models").is_dir()), None)
+        self.models_dir = next(
+            (
+                base / "models"
+                for base in (root, root.parent, root.parent.parent)
+                if (base / "models").is_dir()
+            ),
+            None,
+        )
         self._scene_files: dict[Path, tuple[dict, dict, dict | None]] = {}
         self.items: list[tuple[Path, int]] = []
         for scene in scenes:
@@ -177,7 +213,9 @@ class BopScenes:
         """obj_id -> ObjectModel from the dataset's ``models/`` folder (millimetres converted)."""
         if self._models is None:
             if self.models_dir is None:
-                raise SceneFormatError(f"{self.root}: no models/ folder found beside the BOP scenes")
+                raise SceneFormatError(
+                    f"{self.root}: no models/ folder found beside the BOP scenes"
+                )
             from posenet.assets.mesh_import import load_bop_models
 
             self._models = {m.obj_id: m for m in load_bop_models(self.models_dir)}
@@ -189,13 +227,21 @@ class BopScenes:
         gts, cameras, infos = self._files(scene)
         camera = cameras[str(im_id)]
         K = np.asarray(camera["cam_K"], dtype=np.float64).reshape(3, 3)
-        rgb_path = next((scene / "rgb" / f"{im_id:06d}{ext}" for ext in (".png", ".jpg")
-                         if (scene / "rgb" / f"{im_id:06d}{ext}").is_file()), scene / "rgb" / f"{im_id:06d}.png")
+        rgb_path = next(
+            (
+                scene / "rgb" / f"{im_id:06d}{ext}"
+                for ext in (".png", ".jpg")
+                if (scene / "rgb" / f"{im_id:06d}{ext}").is_file()
+            ),
+            scene / "rgb" / f"{im_id:06d}.png",
+        )
         rgb = read_rgb(rgb_path)
         H, W = rgb.shape[:2]
         depth_path = scene / "depth" / f"{im_id:06d}.png"
         raw = _read_png(depth_path, cv2.IMREAD_UNCHANGED)
-        depth = (raw.astype(np.float32) * np.float32(camera.get("depth_scale", 1.0) / _MM)).astype(np.float32)
+        depth = (raw.astype(np.float32) * np.float32(camera.get("depth_scale", 1.0) / _MM)).astype(
+            np.float32
+        )
         mask = np.zeros((H, W), dtype=np.int64)
         objects, amodal, rotations, translations = [], [], [], []
         models = self.models
@@ -203,37 +249,50 @@ class BopScenes:
             name = f"{im_id:06d}_{gt_id:06d}.png"
             visible = _read_png(scene / "mask_visib" / name, cv2.IMREAD_GRAYSCALE) > 0
             full_path = scene / "mask" / name
-            full = _read_png(full_path, cv2.IMREAD_GRAYSCALE) > 0 if full_path.is_file() else visible
+            full = (
+                _read_png(full_path, cv2.IMREAD_GRAYSCALE) > 0 if full_path.is_file() else visible
+            )
             mask[visible] = gt_id + 1
             amodal.append(full)
             obj_id = int(gt["obj_id"])
             if obj_id not in models:
-                raise SceneFormatError(f"{scene / 'scene_gt.json'}: obj_id {obj_id} is not in {self.models_dir}")
+                raise SceneFormatError(
+                    f"{scene / 'scene_gt.json'}: obj_id {obj_id} is not in {self.models_dir}"
+                )
             model = models[obj_id]
             R = np.asarray(gt["cam_R_m2c"], dtype=np.float64).reshape(3, 3)
             t = np.asarray(gt["cam_t_m2c"], dtype=np.float64) / _MM
             rotations.append(R)
             translations.append(t)
             info = infos[str(im_id)][gt_id] if infos is not None else {}
-            objects.append({
-                "instance_id": gt_id + 1,
-                "category": model.category,
-                "obj_id": obj_id,
-                "name": model.name,
-                "R": R,
-                "t": t,
-                "scale": model.diagonal,
-                "size": model.extents,
-                "center": model.center,
-                "symmetry": model.symmetry,
-                "handle_visible": None,
-                "visib_fract": float(info.get("visib_fract", visible.sum() / max(full.sum(), 1))),
-                "bbox_visib": list(info.get("bbox_visib", bounding_box(visible))),
-                "bbox_obj": list(info.get("bbox_obj", bounding_box(full))),
-            })
+            objects.append(
+                {
+                    "instance_id": gt_id + 1,
+                    "category": model.category,
+                    "obj_id": obj_id,
+                    "name": model.name,
+                    "R": R,
+                    "t": t,
+                    "scale": model.diagonal,
+                    "size": model.extents,
+                    "center": model.center,
+                    "symmetry": model.symmetry,
+                    "handle_visible": None,
+                    "visib_fract": float(
+                        info.get("visib_fract", visible.sum() / max(full.sum(), 1))
+                    ),
+                    "bbox_visib": list(info.get("bbox_visib", bounding_box(visible))),
+                    "bbox_obj": list(info.get("bbox_obj", bounding_box(full))),
+                }
+            )
         measured = np.where(depth > 0, mask, 0)
-        coords = object_coordinates(depth, measured, K, np.array(rotations).reshape(-1, 3, 3),
-                                    np.array(translations).reshape(-1, 3))
+        coords = object_coordinates(
+            depth,
+            measured,
+            K,
+            np.array(rotations).reshape(-1, 3, 3),
+            np.array(translations).reshape(-1, 3),
+        )
         return {
             "rgb": rgb,
             "depth": depth,

@@ -57,7 +57,9 @@ def contact_sheet(dataset: SceneDataset, num: int = 6) -> np.ndarray:
         raise ValueError(f"num: expected >= 1, got {num}")
     if len(dataset) == 0:
         raise ValueError(f"dataset: {dataset.root} has no scenes in split {dataset.split!r}")
-    indices = np.unique(np.linspace(0, len(dataset) - 1, min(num, len(dataset))).round().astype(int))
+    indices = np.unique(
+        np.linspace(0, len(dataset) - 1, min(num, len(dataset))).round().astype(int)
+    )
     rows = []
     for index in indices:
         item = dataset[int(index)]
@@ -71,16 +73,30 @@ def contact_sheet(dataset: SceneDataset, num: int = 6) -> np.ndarray:
         ]
         H, W = mask.shape
         height = max(1, round(H * _TILE_WIDTH / W))
-        tiles = [cv2.resize(np.ascontiguousarray(t), (_TILE_WIDTH, height), interpolation=cv2.INTER_AREA) for t in tiles]
+        tiles = [
+            cv2.resize(np.ascontiguousarray(t), (_TILE_WIDTH, height), interpolation=cv2.INTER_AREA)
+            for t in tiles
+        ]
         row = np.concatenate(tiles, axis=1)
-        cv2.putText(row, f"scene {item['scene_id']} ({item['split']})", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                    (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            row,
+            f"scene {item['scene_id']} ({item['split']})",
+            (6, 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
         rows.append(row)
     return np.concatenate(rows, axis=0)
 
 
-def write_contact_sheet(root: str | Path, out: str | Path, num: int = 6, split: str | None = None) -> Path:
-    """Write the contact sheet of the dataset at ``root`` as a PNG (atomically); returns its path."""
+def write_contact_sheet(
+    root: str | Path, out: str | Path, num: int = 6, split: str | None = None
+) -> Path:
+    """Write the contact sheet of the dataset at ``root`` as a PNG (atomically); returns its
+    path."""
     sheet = contact_sheet(SceneDataset(root, split=split), num)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -90,11 +106,15 @@ def write_contact_sheet(root: str | Path, out: str | Path, num: int = 6, split: 
 
 def main(argv: list[str] | None = None) -> None:
     """Command line; see the module docstring."""
-    parser = argparse.ArgumentParser(prog="python -m posenet.data.contact_sheet", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m posenet.data.contact_sheet", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("root", help="dataset root (native or BOP)")
     parser.add_argument("--num", type=int, default=6, help="number of samples (rows)")
     parser.add_argument("--out", default="sheet.png", help="output PNG")
-    parser.add_argument("--split", default=None, choices=["train", "val", "test"], help="only this split")
+    parser.add_argument(
+        "--split", default=None, choices=["train", "val", "test"], help="only this split"
+    )
     args = parser.parse_args(argv)
     path = write_contact_sheet(args.root, args.out, args.num, args.split)
     print(f"contact sheet: {path}")

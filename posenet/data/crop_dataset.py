@@ -9,9 +9,10 @@ Loading a 640x480 scene for each crop would spend most of a CPU's time decoding 
 crop throws away. By default (``cache=True``) the dataset therefore reads each scene once, when
 it is first used, and keeps for each object only a region around it, large enough to hold every
 jittered crop, at the resolution the crops need; ``cache=False`` builds the region from the scene
-for every item instead (large datasets, many loader workers). Crops are then warped out of these regions: the region's pixel map
-composed with the crop's (both from :func:`posenet.geometry.camera.crop_transform`) keeps every
-crop exactly consistent with its intrinsics.
+for every item instead (large datasets, many loader workers). Crops are then warped out of these
+regions: the region's pixel map composed with the crop's (both from
+:func:`posenet.geometry.camera.crop_transform`) keeps every crop exactly consistent with its
+intrinsics.
 
 Items are dicts of tensors::
 
@@ -140,7 +141,9 @@ class ObjectCropDataset(Dataset):
         symmetric_hidden_handle: bool = True,
     ) -> None:
         if classes not in CLASS_KEYS:
-            raise ValueError(f"classes: unknown kind {classes!r}; expected one of {list(CLASS_KEYS)}")
+            raise ValueError(
+                f"classes: unknown kind {classes!r}; expected one of {list(CLASS_KEYS)}"
+            )
         if crop_size < 8 or label_stride < 1 or crop_size % label_stride:
             raise ValueError(
                 f"crop_size, label_stride: expected crop_size >= 8 divisible by label_stride >= 1, "
@@ -148,10 +151,14 @@ class ObjectCropDataset(Dataset):
             )
         if not 0 <= scale_jitter < 1 or shift_jitter < 0:
             raise ValueError(
-                f"scale_jitter, shift_jitter: expected 0 <= scale < 1 and shift >= 0, got {scale_jitter} and {shift_jitter}"
+                "scale_jitter, shift_jitter: expected 0 <= scale < 1 and shift >= 0, "
+                f"got {scale_jitter} and {shift_jitter}"
             )
         if model_points < 1 or symmetry_steps < 1:
-            raise ValueError(f"model_points, symmetry_steps: expected >= 1, got {model_points} and {symmetry_steps}")
+            raise ValueError(
+                "model_points, symmetry_steps: expected >= 1, "
+                f"got {model_points} and {symmetry_steps}"
+            )
         self.scenes = scenes
         self.crop_size = int(crop_size)
         self.label_size = self.crop_size // int(label_stride)
@@ -162,7 +169,9 @@ class ObjectCropDataset(Dataset):
         self.classes = classes
         models = getattr(scenes, "models", None)
         if models is None:
-            raise ValueError(f"scenes: expected a dataset with a `models` dict, got {type(scenes).__name__}")
+            raise ValueError(
+                f"scenes: expected a dataset with a `models` dict, got {type(scenes).__name__}"
+            )
         self.models = models
         self.object_ids = sorted(int(i) for i in (object_ids if object_ids is not None else models))
         self.min_visible_fraction = float(min_visible_fraction)
@@ -182,7 +191,9 @@ class ObjectCropDataset(Dataset):
         _, _, w, h = (float(v) for v in obj["bbox_visib"])
         return (
             float(obj.get("visib_fract", 1.0)) >= self.min_visible_fraction
-            and w > 0 and h > 0 and max(w, h) >= self.min_box_size
+            and w > 0
+            and h > 0
+            and max(w, h) >= self.min_box_size
         )
 
     def _scene_objects(self, index: int) -> list[dict]:
@@ -213,8 +224,11 @@ class ObjectCropDataset(Dataset):
                 ]
             log.info(
                 "crops: %d objects from %d scenes of %s in %.1f s (%s)",
-                len(self._index), len(self.scenes), getattr(self.scenes, "root", "memory"),
-                time.perf_counter() - start, "regions cached" if self.cache else "read per item",
+                len(self._index),
+                len(self.scenes),
+                getattr(self.scenes, "root", "memory"),
+                time.perf_counter() - start,
+                "regions cached" if self.cache else "read per item",
             )
         return self._index
 
@@ -223,7 +237,7 @@ class ObjectCropDataset(Dataset):
         """The kept region of every item (``cache=True``), read from the scenes on first use."""
         if not self.cache:
             raise ValueError("cache: regions are kept only with cache=True")
-        self.index
+        _ = self.index  # builds the index, which reads the regions
         return self._regions
 
     def __len__(self) -> int:
@@ -232,11 +246,16 @@ class ObjectCropDataset(Dataset):
     def _class_index(self, obj: dict) -> int:
         if self.classes == "category":
             if obj.get("category") is None:
-                raise ValueError(f"classes: 'category' needs objects with a category, got obj_id {obj.get('obj_id')}")
+                raise ValueError(
+                    "classes: 'category' needs objects with a category, "
+                    f"got obj_id {obj.get('obj_id')}"
+                )
             return category_id(obj["category"]) - 1
         obj_id = int(obj["obj_id"])
         if obj_id not in self.object_ids:
-            raise ValueError(f"object_ids: obj_id {obj_id} has no class; known obj_ids {self.object_ids}")
+            raise ValueError(
+                f"object_ids: obj_id {obj_id} has no class; known obj_ids {self.object_ids}"
+            )
         return self.object_ids.index(obj_id)
 
     def _region_sizes(self, nominal: CropBox, bbox: Sequence[float]) -> tuple[CropBox, int, int]:
@@ -246,9 +265,15 @@ class ObjectCropDataset(Dataset):
         box = CropBox(center=nominal.center, size=side)
         # Pixel density of the smallest (most zoomed-in) crop, so crops never upsample much.
         density = 1.0 / (nominal.size * (1.0 - self.scale_jitter))
-        return box, max(8, int(np.ceil(side * density * self.crop_size))), max(4, int(np.ceil(side * density * self.label_size)))
+        return (
+            box,
+            max(8, int(np.ceil(side * density * self.crop_size))),
+            max(4, int(np.ceil(side * density * self.label_size))),
+        )
 
-    def _scene_regions(self, index: int, instance_id: int | None = None) -> list[tuple[int, _Region]]:
+    def _scene_regions(
+        self, index: int, instance_id: int | None = None
+    ) -> list[tuple[int, _Region]]:
         """The regions of the kept objects of scene ``index`` (or of one instance)."""
         item = self.scenes[index]
         K = np.asarray(item["K"], dtype=np.float64)
@@ -266,15 +291,25 @@ class ObjectCropDataset(Dataset):
             mask = coords = points = None
             if self.points:
                 if points_image is None:
-                    points_image = np.asarray(depth_to_point_map(np.asarray(item["depth"], dtype=np.float32), K), dtype=np.float32)
+                    points_image = np.asarray(
+                        depth_to_point_map(np.asarray(item["depth"], dtype=np.float32), K),
+                        dtype=np.float32,
+                    )
                 points = warp_crop(points_image, box, label_size, nearest=True)
             if self.labels:
                 visible = (mask_image == int(obj["instance_id"])).astype(np.uint8)
                 mask = warp_crop(visible, box, label_size, nearest=True)
-                coords = warp_crop(np.asarray(item["coords"], dtype=np.float32), box, label_size, nearest=True)
+                coords = warp_crop(
+                    np.asarray(item["coords"], dtype=np.float32), box, label_size, nearest=True
+                )
             rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
             target = self._target(obj, K, int(item.get("scene_id", index)))
-            regions.append((int(obj["instance_id"]), _Region(box, nominal, bbox, rgb, mask, coords, points, target)))
+            regions.append(
+                (
+                    int(obj["instance_id"]),
+                    _Region(box, nominal, bbox, rgb, mask, coords, points, target),
+                )
+            )
         return regions
 
     def _target(self, obj: dict, K: np.ndarray, scene_id: int) -> dict[str, Tensor]:
@@ -297,7 +332,9 @@ class ObjectCropDataset(Dataset):
             "diagonal": torch.tensor(float(obj["scale"]), dtype=f32),
             "symmetry_axis": torch.as_tensor(axis, dtype=f32),
             "symmetry_rotations": torch.as_tensor(symmetry.rotation_candidates(), dtype=f32),
-            "symmetry_transforms": torch.as_tensor(loss_symmetry.transforms(self.symmetry_steps), dtype=f32),
+            "symmetry_transforms": torch.as_tensor(
+                loss_symmetry.transforms(self.symmetry_steps), dtype=f32
+            ),
             "scene_id": torch.tensor(scene_id, dtype=torch.int64),
             "instance_id": torch.tensor(int(obj["instance_id"]), dtype=torch.int64),
             "obj_id": torch.tensor(int(obj["obj_id"]), dtype=torch.int64),
@@ -306,14 +343,18 @@ class ObjectCropDataset(Dataset):
     def _model_points(self, obj_id: int) -> Tensor:
         if obj_id not in self._points_cache:
             if obj_id not in self.models:
-                raise ValueError(f"obj_id: no model {obj_id} in the dataset's models {sorted(self.models)}")
+                raise ValueError(
+                    f"obj_id: no model {obj_id} in the dataset's models {sorted(self.models)}"
+                )
             points = self.models[obj_id].sample_points(self.model_points, seed=obj_id)
             self._points_cache[obj_id] = torch.as_tensor(points, dtype=torch.float32)
         return self._points_cache[obj_id]
 
     # ------------------------------------------------------------------ items
     def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Tensor]:
-        index, seed = (key, None) if isinstance(key, (int, np.integer)) else (int(key[0]), int(key[1]))
+        index, seed = (
+            (key, None) if isinstance(key, (int, np.integer)) else (int(key[0]), int(key[1]))
+        )
         entries = self.index
         if not 0 <= index < len(entries):
             raise IndexError(f"index: expected 0 <= index < {len(entries)}, got {index}")
@@ -324,7 +365,9 @@ class ObjectCropDataset(Dataset):
             region = self._scene_regions(scene, instance_id)[0][1]
         box = region.nominal
         if seed is not None:
-            box = jitter_crop_box(box, region.bbox, _seeded_rng(seed, index), self.scale_jitter, self.shift_jitter)
+            box = jitter_crop_box(
+                box, region.bbox, _seeded_rng(seed, index), self.scale_jitter, self.shift_jitter
+            )
         item = dict(region.target)
         K = region.target["K"].double().numpy()
         rgb = warp_crop(region.rgb, box, self.crop_size, nearest=False, source_box=region.box)
@@ -338,11 +381,15 @@ class ObjectCropDataset(Dataset):
         item["model_points"] = self._model_points(int(region.target["obj_id"]))
         if self.labels:
             mask = warp_crop(region.mask, box, self.label_size, nearest=True, source_box=region.box)
-            coords = warp_crop(region.coords, box, self.label_size, nearest=True, source_box=region.box)
+            coords = warp_crop(
+                region.coords, box, self.label_size, nearest=True, source_box=region.box
+            )
             item["mask"] = torch.from_numpy(mask > 0)
             item["coords"] = torch.from_numpy(np.ascontiguousarray(coords)).permute(2, 0, 1)
         if self.points:
-            points = warp_crop(region.points, box, self.label_size, nearest=True, source_box=region.box)
+            points = warp_crop(
+                region.points, box, self.label_size, nearest=True, source_box=region.box
+            )
             item["points"] = torch.from_numpy(np.ascontiguousarray(points)).permute(2, 0, 1)
         return item
 
@@ -351,7 +398,9 @@ def _pad_stack(tensors: Sequence[Tensor], size: int) -> Tensor:
     # Pad with identities: a repeated identity candidate never changes a minimum over candidates.
     eye = torch.eye(size, dtype=tensors[0].dtype)
     count = max(t.shape[0] for t in tensors)
-    return torch.stack([torch.cat([t, eye.expand(count - t.shape[0], size, size)]) for t in tensors])
+    return torch.stack(
+        [torch.cat([t, eye.expand(count - t.shape[0], size, size)]) for t in tensors]
+    )
 
 
 def collate_crops(items: Sequence[dict[str, Tensor]]) -> dict[str, Tensor]:
@@ -364,4 +413,3 @@ def collate_crops(items: Sequence[dict[str, Tensor]]) -> dict[str, Tensor]:
     }
     rest = [{k: v for k, v in item.items() if k not in padded} for item in items]
     return {**default_collate(rest), **padded}
-

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-
 __all__ = ["CropBox", "object_crop_box", "jitter_crop_box", "warp_crop"]
 
 
@@ -55,7 +54,9 @@ class CropBox:
         """
         x0, y0, x1, _ = self.corners
         scale = output_size / (x1 - x0)
-        return np.array([[scale, 0.0, -scale * x0 - 0.5], [0.0, scale, -scale * y0 - 0.5], [0.0, 0.0, 1.0]])
+        return np.array(
+            [[scale, 0.0, -scale * x0 - 0.5], [0.0, scale, -scale * y0 - 0.5], [0.0, 0.0, 1.0]]
+        )
 
     def intrinsics(self, K: np.ndarray, output_size: int) -> np.ndarray:
         """The intrinsics (3, 3) of this crop resized to ``output_size`` x ``output_size``, as
@@ -114,7 +115,11 @@ def jitter_crop_box(
 
 
 def warp_crop(
-    image: np.ndarray, box: CropBox, output_size: int, nearest: bool, source_box: CropBox | None = None
+    image: np.ndarray,
+    box: CropBox,
+    output_size: int,
+    nearest: bool,
+    source_box: CropBox | None = None,
 ) -> np.ndarray:
     """Crop ``box`` out of ``image`` and resize it to ``output_size`` x ``output_size``.
 
@@ -149,7 +154,12 @@ def warp_crop(
         matrix = matrix @ inverse
     flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
     crop = cv2.warpAffine(
-        image, matrix[:2], (output_size, output_size), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        image,
+        matrix[:2],
+        (output_size, output_size),
+        flags=flags,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
     )
     # cv2 drops a trailing channel axis of size 1.
     return crop.reshape(output_size, output_size, *image.shape[2:])

@@ -62,12 +62,19 @@ class MixtureSampler(Sampler):
         seed: seed of the sampler.
     """
 
-    def __init__(self, sizes: Sequence[int], ratios: Sequence[float], num_samples: int, seed: int = 0) -> None:
+    def __init__(
+        self, sizes: Sequence[int], ratios: Sequence[float], num_samples: int, seed: int = 0
+    ) -> None:
         if len(sizes) != len(ratios) or not sizes:
-            raise ValueError(f"sizes, ratios: expected one ratio per source, got {len(sizes)} sizes and {len(ratios)} ratios")
+            raise ValueError(
+                "sizes, ratios: expected one ratio per source, "
+                f"got {len(sizes)} sizes and {len(ratios)} ratios"
+            )
         ratios = np.asarray(ratios, dtype=np.float64)
         if np.any(ratios < 0) or not np.isfinite(ratios).all() or ratios.sum() <= 0:
-            raise ValueError(f"ratios: expected non-negative ratios with a positive sum, got {ratios.tolist()}")
+            raise ValueError(
+                f"ratios: expected non-negative ratios with a positive sum, got {ratios.tolist()}"
+            )
         for size, ratio in zip(sizes, ratios):
             if ratio > 0 and size < 1:
                 raise ValueError(f"sizes: a source with ratio {ratio} has no items")
@@ -118,7 +125,9 @@ class CropConcat(Dataset):
             raise IndexError(f"index: expected 0 <= index < {len(self)}, got {index}")
         source = int(np.searchsorted(self.offsets, index, side="right")) - 1
         local = int(index - self.offsets[source])
-        return self.datasets[source][local if isinstance(key, (int, np.integer)) else (local, key[1])]
+        return self.datasets[source][
+            local if isinstance(key, (int, np.integer)) else (local, key[1])
+        ]
 
 
 class PoseDataModule(pl.LightningDataModule):
@@ -161,7 +170,10 @@ class PoseDataModule(pl.LightningDataModule):
             if "root" not in source:
                 raise ValueError(f"sources.{name}: missing key 'root'")
             source.setdefault("ratio", 1.0)
-            source["splits"] = {**{stage: stage for stage in _STAGES}, **dict(source.get("splits") or {})}
+            source["splits"] = {
+                **{stage: stage for stage in _STAGES},
+                **dict(source.get("splits") or {}),
+            }
         self.crop = dict(crop or {})
         self.augmentation = ColorAugmentation(**augmentation) if augmentation is not None else None
         self.classes = classes
@@ -194,7 +206,8 @@ class PoseDataModule(pl.LightningDataModule):
             elif not generate:
                 raise ValueError(
                     f"sources.{name}.root: no dataset at {root}, and the source has no 'generate' "
-                    f"entry to create it; generate it (python -m posenet.data.generate) or fix the path"
+                    "entry to create it; generate it (python -m posenet.data.generate) or fix the "
+                    "path"
                 )
             else:
                 state = "is missing, generating"
@@ -202,7 +215,12 @@ class PoseDataModule(pl.LightningDataModule):
 
             log.info(
                 "dataset %s: %s %s %d scenes (seed %d, %d workers)",
-                name, root, state, int(generate["num_scenes"]), int(generate.get("seed", 0)), int(generate.get("workers", 1)),
+                name,
+                root,
+                state,
+                int(generate["num_scenes"]),
+                int(generate.get("seed", 0)),
+                int(generate.get("workers", 1)),
             )
             generate_dataset(
                 generate["dataset"],
@@ -225,7 +243,7 @@ class PoseDataModule(pl.LightningDataModule):
                     f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
                     f"more than the model's {self.num_classes} classes"
                 )
-        for name, source in self.sources.items():
+        for source in self.sources.values():
             split = source["splits"].get(stage)
             if split is None or (stage == "train" and float(source["ratio"]) == 0):
                 continue
@@ -251,13 +269,20 @@ class PoseDataModule(pl.LightningDataModule):
         return SceneDataset(self.sources[name]["root"]).models
 
     def setup(self, stage: str | None = None) -> None:
-        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), None: _STAGES}.get(stage, ())
+        wanted = {
+            "fit": ("train", "val"),
+            "validate": ("val",),
+            "test": ("test",),
+            None: _STAGES,
+        }.get(stage, ())
         for split in wanted:
             if split not in self.datasets:
                 self.datasets[split] = self._crops(split)
 
     # ------------------------------------------------------------------ loaders
-    def _loader(self, datasets: list[ObjectCropDataset], batch_size: int, sampler: Sampler | None) -> DataLoader:
+    def _loader(
+        self, datasets: list[ObjectCropDataset], batch_size: int, sampler: Sampler | None
+    ) -> DataLoader:
         return DataLoader(
             CropConcat(datasets),
             batch_size=batch_size,
@@ -273,9 +298,15 @@ class PoseDataModule(pl.LightningDataModule):
         if not datasets:
             raise ValueError("sources: no source has a training split with a positive ratio")
         sizes = [len(d) for d in datasets]
-        ratios = [float(s["ratio"]) for s in self.sources.values() if s["splits"].get("train") is not None and float(s["ratio"]) > 0]
+        ratios = [
+            float(s["ratio"])
+            for s in self.sources.values()
+            if s["splits"].get("train") is not None and float(s["ratio"]) > 0
+        ]
         num_samples = int(self.epoch_size) if self.epoch_size else sum(sizes)
-        return self._loader(datasets, self.batch_size, MixtureSampler(sizes, ratios, num_samples, self.seed))
+        return self._loader(
+            datasets, self.batch_size, MixtureSampler(sizes, ratios, num_samples, self.seed)
+        )
 
     def _evaluation_loader(self, stage: str) -> DataLoader:
         datasets = self.datasets[stage]

@@ -58,7 +58,9 @@ def _normalization(objects: list[dict[str, Any]], top: int) -> tuple[np.ndarray,
     return centers, scales
 
 
-def nocs_from_coords(coords: np.ndarray, mask: np.ndarray, objects: list[dict[str, Any]]) -> np.ndarray:
+def nocs_from_coords(
+    coords: np.ndarray, mask: np.ndarray, objects: list[dict[str, Any]]
+) -> np.ndarray:
     """NOCS image from an object-coordinate image through each instance's recorded normalisation.
 
     Args:
@@ -121,8 +123,9 @@ class SceneDataset(Dataset):
             missing = [i for i in ids if not (scene_dir(self.root, i) / "meta.json").is_file()]
             if missing:
                 raise ValueError(
-                    f"root: {str(self.root)!r} is incomplete: {len(missing)} of {len(ids)} scenes are missing "
-                    f"(first {missing[0]:06d}); run the generator again with the same config and seed to finish it"
+                    f"root: {str(self.root)!r} is incomplete: {len(missing)} of {len(ids)} "
+                    f"scenes are missing (first {missing[0]:06d}); run the generator again with "
+                    "the same config and seed to finish it"
                 )
             self._items: list[Any] = ids
             self.scene_ids: list[int] = ids
@@ -140,7 +143,9 @@ class SceneDataset(Dataset):
     def models(self) -> dict[int, ObjectModel]:
         """obj_id -> ObjectModel, loaded once from the dataset's models folder."""
         if self._models is None:
-            self._models = read_models(self.root / "models") if self.layout == "native" else self._bop.models
+            self._models = (
+                read_models(self.root / "models") if self.layout == "native" else self._bop.models
+            )
         return self._models
 
     def __getitem__(self, index: int) -> dict[str, Any]:
@@ -155,15 +160,27 @@ class SceneDataset(Dataset):
         arrays = read_npz(directory / "labels.npz")
         path = directory / "labels.npz"
         try:
-            depth, mask8, coords_fg, amodal_bits = (arrays[k] for k in ("depth", "mask", "coords", "amodal"))
+            depth, mask8, coords_fg, amodal_bits = (
+                arrays[k] for k in ("depth", "mask", "coords", "amodal")
+            )
         except KeyError as err:
             raise SceneFormatError(f"{path}: missing array {err}") from None
         fg = mask8 > 0
         if depth.shape != (H, W) or mask8.shape != (H, W) or coords_fg.shape != (int(fg.sum()), 3):
-            raise SceneFormatError(f"{path}: array shapes do not match the image size {H}x{W} and the mask")
-        objects = [dict(o, R=np.asarray(o["R"]), t=np.asarray(o["t"]), size=np.asarray(o["size"]),
-                        center=np.asarray(o["center"]), symmetry=Symmetry.from_dict(o["symmetry"]))
-                   for o in meta["objects"]]
+            raise SceneFormatError(
+                f"{path}: array shapes do not match the image size {H}x{W} and the mask"
+            )
+        objects = [
+            dict(
+                o,
+                R=np.asarray(o["R"]),
+                t=np.asarray(o["t"]),
+                size=np.asarray(o["size"]),
+                center=np.asarray(o["center"]),
+                symmetry=Symmetry.from_dict(o["symmetry"]),
+            )
+            for o in meta["objects"]
+        ]
         # Integer indices scatter twice as fast as the boolean mask.
         pixels = np.flatnonzero(fg)
         coords = np.zeros((H * W, 3), dtype=np.float32)
@@ -172,7 +189,9 @@ class SceneDataset(Dataset):
         nocs[pixels] = _nocs_points(coords_fg, mask8.reshape(-1)[pixels], objects)
         rgb = read_rgb(directory / "rgb.png")
         if rgb.shape != (H, W, 3):
-            raise SceneFormatError(f"{directory / 'rgb.png'}: expected a {H}x{W} image, got {rgb.shape[:2]}")
+            raise SceneFormatError(
+                f"{directory / 'rgb.png'}: expected a {H}x{W} image, got {rgb.shape[:2]}"
+            )
         return {
             "rgb": rgb,
             "depth": depth,
@@ -185,6 +204,7 @@ class SceneDataset(Dataset):
             "objects": objects,
             "scene_id": int(meta["scene_id"]),
             "split": meta["split"],
-            "table_normal": None if meta.get("table_normal") is None
+            "table_normal": None
+            if meta.get("table_normal") is None
             else np.asarray(meta["table_normal"], dtype=np.float64),
         }

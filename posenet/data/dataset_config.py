@@ -9,7 +9,8 @@ A dataset config (``configs/dataset/*.yaml``) has these groups; every key is opt
     models          {source, ...}             see posenet.data.model_sources
     scene           SceneSamplerConfig fields (posenet.render.sampler)
     randomization   RandomizationConfig fields (posenet.render.randomization)
-    depth_sensor    {enabled, DepthSensorModel fields}  (posenet.render.depth_sensor), off by default
+    depth_sensor    {enabled, DepthSensorModel fields}  (posenet.render.depth_sensor), off by
+                    default
     splits          {train, val, test}        scene fractions, summing to 1
     labels          {handle_min_pixels, handle_min_fraction}
     render          {antialiasing}            "edges" (a blur along the label edges, default) or
@@ -46,8 +47,19 @@ from posenet.render.sampler import SceneSamplerConfig
 __all__ = ["DatasetConfig", "scene_split", "to_plain"]
 
 _GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
-_GROUPS = ("name", "image_size", "camera", "models", "scene", "randomization", "depth_sensor", "splits",
-           "labels", "render", "storage")
+_GROUPS = (
+    "name",
+    "image_size",
+    "camera",
+    "models",
+    "scene",
+    "randomization",
+    "depth_sensor",
+    "splits",
+    "labels",
+    "render",
+    "storage",
+)
 
 
 def to_plain(value: Any) -> Any:
@@ -83,7 +95,9 @@ def _dataclass_from(cls, values: Mapping, group: str, exclude: tuple[str, ...] =
     fields = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(values) - set(fields) - set(exclude))
     if unknown:
-        raise ValueError(f"{group}: unknown keys {unknown}; valid keys are {sorted(fields + list(exclude))}")
+        raise ValueError(
+            f"{group}: unknown keys {unknown}; valid keys are {sorted(fields + list(exclude))}"
+        )
     kwargs = {k: v for k, v in values.items() if k in fields}
     try:
         return cls(**kwargs)
@@ -151,12 +165,18 @@ class DatasetConfig:
         if unknown:
             raise ValueError(f"config: unknown keys {unknown}; valid keys are {sorted(_GROUPS)}")
         size = cfg.get("image_size", list(DEFAULT_IMAGE_SIZE))
-        if not (isinstance(size, (list, tuple)) and len(size) == 2 and all(isinstance(v, int) and v >= 8 for v in size)):
+        if not (
+            isinstance(size, (list, tuple))
+            and len(size) == 2
+            and all(isinstance(v, int) and v >= 8 for v in size)
+        ):
             raise ValueError(f"image_size: expected [H, W] with integers >= 8, got {size!r}")
         camera = _group(cfg, "camera")
         unknown = sorted(set(camera) - {"fx", "fy", "cx", "cy"})
         if unknown:
-            raise ValueError(f"camera: unknown keys {unknown}; valid keys are ['cx', 'cy', 'fx', 'fy']")
+            raise ValueError(
+                f"camera: unknown keys {unknown}; valid keys are ['cx', 'cy', 'fx', 'fy']"
+            )
         fx = float(camera.get("fx", DEFAULT_K[0, 0]))
         fy = float(camera.get("fy", DEFAULT_K[1, 1]))
         cx = float(camera.get("cx", (size[1] - 1) / 2))
@@ -165,7 +185,9 @@ class DatasetConfig:
             raise ValueError(f"camera: expected finite intrinsics with fx, fy > 0, got {camera}")
         models = normalize_models_config(_group(cfg, "models"))
         scene = _dataclass_from(SceneSamplerConfig, _group(cfg, "scene"), "scene")
-        randomization = _dataclass_from(RandomizationConfig, _group(cfg, "randomization"), "randomization")
+        randomization = _dataclass_from(
+            RandomizationConfig, _group(cfg, "randomization"), "randomization"
+        )
         if randomization.background_dir:
             # Checked here, in the calling process: a worker that fails to start would be
             # restarted by the pool forever.
@@ -177,27 +199,42 @@ class DatasetConfig:
         sensor_cfg = _group(cfg, "depth_sensor")
         enabled = bool(sensor_cfg.get("enabled", False))
         sensor = _dataclass_from(DepthSensorModel, sensor_cfg, "depth_sensor", exclude=("enabled",))
-        splits = {k: float(v) for k, v in _group(cfg, "splits").items()} or {"train": 0.8, "val": 0.1, "test": 0.1}
+        splits = {k: float(v) for k, v in _group(cfg, "splits").items()} or {
+            "train": 0.8,
+            "val": 0.1,
+            "test": 0.1,
+        }
         if set(splits) - set(SPLIT_NAMES):
-            raise ValueError(f"splits: unknown keys {sorted(set(splits) - set(SPLIT_NAMES))}; valid keys are {list(SPLIT_NAMES)}")
+            raise ValueError(
+                f"splits: unknown keys {sorted(set(splits) - set(SPLIT_NAMES))}; "
+                f"valid keys are {list(SPLIT_NAMES)}"
+            )
         splits = {name: splits.get(name, 0.0) for name in SPLIT_NAMES}
         if any(v < 0 for v in splits.values()) or abs(sum(splits.values()) - 1.0) > 1e-6:
             raise ValueError(f"splits: expected fractions >= 0 summing to 1, got {splits}")
         labels = _group(cfg, "labels")
         unknown = sorted(set(labels) - {"handle_min_pixels", "handle_min_fraction"})
         if unknown:
-            raise ValueError(f"labels: unknown keys {unknown}; valid keys are ['handle_min_fraction', 'handle_min_pixels']")
+            raise ValueError(
+                f"labels: unknown keys {unknown}; "
+                "valid keys are ['handle_min_fraction', 'handle_min_pixels']"
+            )
         render = _group(cfg, "render")
         unknown = sorted(set(render) - {"antialiasing"})
         if unknown:
             raise ValueError(f"render: unknown keys {unknown}; valid keys are ['antialiasing']")
         antialiasing = str(render.get("antialiasing", "edges"))
         if antialiasing not in ANTIALIASING:
-            raise ValueError(f"render.antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}")
+            raise ValueError(
+                f"render.antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}"
+            )
         storage = _group(cfg, "storage")
         unknown = sorted(set(storage) - {"png_compression", "depth_compression"})
         if unknown:
-            raise ValueError(f"storage: unknown keys {unknown}; valid keys are ['depth_compression', 'png_compression']")
+            raise ValueError(
+                f"storage: unknown keys {unknown}; "
+                "valid keys are ['depth_compression', 'png_compression']"
+            )
         png_compression = int(storage.get("png_compression", 0))
         if not 0 <= png_compression <= 9:
             raise ValueError(f"storage.png_compression: expected 0..9, got {png_compression}")
@@ -225,14 +262,25 @@ class DatasetConfig:
             {
                 "name": self.name,
                 "image_size": list(self.image_size),
-                "camera": {"fx": self.K[0, 0], "fy": self.K[1, 1], "cx": self.K[0, 2], "cy": self.K[1, 2]},
+                "camera": {
+                    "fx": self.K[0, 0],
+                    "fy": self.K[1, 1],
+                    "cx": self.K[0, 2],
+                    "cy": self.K[1, 2],
+                },
                 "models": self.models,
                 "scene": dataclasses.asdict(self.scene),
                 "randomization": dataclasses.asdict(self.randomization),
                 "depth_sensor": sensor,
                 "splits": self.splits,
-                "labels": {"handle_min_pixels": self.handle_min_pixels, "handle_min_fraction": self.handle_min_fraction},
+                "labels": {
+                    "handle_min_pixels": self.handle_min_pixels,
+                    "handle_min_fraction": self.handle_min_fraction,
+                },
                 "render": {"antialiasing": self.antialiasing},
-                "storage": {"png_compression": self.png_compression, "depth_compression": self.depth_compression},
+                "storage": {
+                    "png_compression": self.png_compression,
+                    "depth_compression": self.depth_compression,
+                },
             }
         )

@@ -2,7 +2,8 @@
 
 Command line (Hydra, configs/generate.yaml)::
 
-    python -m posenet.data.generate dataset=nocs num_scenes=1000 output_dir=data/nocs seed=0 workers=2
+    python -m posenet.data.generate dataset=nocs num_scenes=1000 output_dir=data/nocs seed=0 \
+        workers=2
     python -m posenet.data.generate dataset=meshes mesh_dir=/path/to/meshes output_dir=data/mine
 
 Python::
@@ -119,7 +120,11 @@ class _SceneJob:
         models = list(read_models(self.root / "models").values())
         if info["held_out_instances"]:
             held_out = [m for m in models if m.split == "test"]
-            self.pools = {"train": [m for m in models if m.split == "train"], "val": held_out, "test": held_out}
+            self.pools = {
+                "train": [m for m in models if m.split == "train"],
+                "val": held_out,
+                "test": held_out,
+            }
         else:
             self.pools = {split: models for split in ("train", "val", "test")}
         self.backgrounds = None
@@ -129,9 +134,18 @@ class _SceneJob:
     def __call__(self, index: int) -> int:
         split = scene_split(index, self.seed, self.config.splits)
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, int(index)]))
-        sample = synthesize_sample(self.pools[split], self.config, rng, backgrounds=self.backgrounds)
-        write_scene(self.root, index, sample.rgb, sample.labels, split, self.config.png_compression,
-                    self.config.depth_compression)
+        sample = synthesize_sample(
+            self.pools[split], self.config, rng, backgrounds=self.backgrounds
+        )
+        write_scene(
+            self.root,
+            index,
+            sample.rgb,
+            sample.labels,
+            split,
+            self.config.png_compression,
+            self.config.depth_compression,
+        )
         return index
 
 
@@ -181,7 +195,11 @@ def generate_dataset(
         ValueError: bad arguments or config (naming them), or an ``output_dir`` holding a dataset
             of another config or seed.
     """
-    if isinstance(num_scenes, bool) or not isinstance(num_scenes, (int, np.integer)) or num_scenes < 1:
+    if (
+        isinstance(num_scenes, bool)
+        or not isinstance(num_scenes, (int, np.integer))
+        or num_scenes < 1
+    ):
         raise ValueError(f"num_scenes: expected an integer >= 1, got {num_scenes!r}")
     if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
@@ -194,8 +212,14 @@ def generate_dataset(
     remove_partial_scenes(root)
     done = complete_scenes(root)
     pending = [i for i in range(int(num_scenes)) if i not in done]
-    bar = tqdm(total=int(num_scenes), initial=int(num_scenes) - len(pending), unit="sample",
-               desc=f"generating {root.name}", disable=not progress, smoothing=0.1)
+    bar = tqdm(
+        total=int(num_scenes),
+        initial=int(num_scenes) - len(pending),
+        unit="sample",
+        desc=f"generating {root.name}",
+        disable=not progress,
+        smoothing=0.1,
+    )
     try:
         if not pending:
             return root
@@ -208,7 +232,9 @@ def generate_dataset(
             share = (os.cpu_count() or 1) // int(workers)
             threads = share if share > 1 else 0
             context = multiprocessing.get_context("spawn")
-            with context.Pool(int(workers), initializer=_init_worker, initargs=(str(root), threads)) as pool:
+            with context.Pool(
+                int(workers), initializer=_init_worker, initargs=(str(root), threads)
+            ) as pool:
                 for _ in pool.imap_unordered(_render_in_worker, pending, chunksize=1):
                     bar.update(1)
     finally:
@@ -219,7 +245,9 @@ def generate_dataset(
 @hydra.main(config_path="../../configs", config_name="generate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     """Command line: generate the dataset that the composed config describes."""
-    root = generate_dataset(cfg.dataset, cfg.output_dir, cfg.num_scenes, cfg.seed, cfg.workers, cfg.progress)
+    root = generate_dataset(
+        cfg.dataset, cfg.output_dir, cfg.num_scenes, cfg.seed, cfg.workers, cfg.progress
+    )
     print(f"dataset: {root.resolve()}")
 
 

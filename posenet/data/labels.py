@@ -57,17 +57,29 @@ def _slices_box(extent: tuple[slice, slice] | None) -> list[int]:
     if extent is None:
         return [-1, -1, 0, 0]
     rows, cols = extent
-    return [int(cols.start), int(rows.start), int(cols.stop - cols.start), int(rows.stop - rows.start)]
+    return [
+        int(cols.start),
+        int(rows.start),
+        int(cols.stop - cols.start),
+        int(rows.stop - rows.start),
+    ]
 
 
-def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
-                       translations: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _pixel_coordinates(
+    depth: np.ndarray,
+    mask: np.ndarray,
+    K: np.ndarray,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Rows, columns, instance ids and (F, 3) float32 object coordinates of the pixels with
     ``mask > 0``, in row-major order; see :func:`object_coordinates`."""
     depth = np.asarray(depth)
     mask = np.asarray(mask)
     if depth.shape != mask.shape or depth.ndim != 2:
-        raise ValueError(f"depth, mask: expected equal (H, W) shapes, got {depth.shape} and {mask.shape}")
+        raise ValueError(
+            f"depth, mask: expected equal (H, W) shapes, got {depth.shape} and {mask.shape}"
+        )
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     translations = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
     K = np.asarray(K, dtype=np.float64)
@@ -82,11 +94,21 @@ def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
         raise ValueError(f"mask: instance id {ids.max()} has no pose ({len(rotations)} given)")
     z = depth[v, u].astype(np.float32)
     if np.any(z <= 0):
-        raise ValueError(f"depth: expected depth > 0 on every pixel of the mask, got {np.count_nonzero(z <= 0)} without")
+        raise ValueError(
+            "depth: expected depth > 0 on every pixel of the mask, "
+            f"got {np.count_nonzero(z <= 0)} without"
+        )
     # p = R^T (z K^-1 [u, v, 1] - t) = z (ray_u R[0] + ray_v R[1] + R[2]) - R^T t, with the rows
     # R[i] of each pixel's rotation looked up by instance id (0 is a dummy for the table).
-    table = np.concatenate([np.zeros((1, 4, 3)), np.concatenate(
-        [rotations, np.einsum("kij,ki->kj", rotations, translations)[:, None]], axis=1)], axis=0).astype(np.float32)
+    table = np.concatenate(
+        [
+            np.zeros((1, 4, 3)),
+            np.concatenate(
+                [rotations, np.einsum("kij,ki->kj", rotations, translations)[:, None]], axis=1
+            ),
+        ],
+        axis=0,
+    ).astype(np.float32)
     rows = table[ids]  # (F, 4, 3): R[0], R[1], R[2], R^T t
     ray_u = ((u - K[0, 2]) / K[0, 0]).astype(np.float32)
     ray_v = ((v - K[1, 2]) / K[1, 1]).astype(np.float32)
@@ -94,8 +116,13 @@ def _pixel_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
     return v, u, ids, z[:, None] * direction - rows[:, 3]
 
 
-def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotations: np.ndarray,
-                       translations: np.ndarray) -> np.ndarray:
+def object_coordinates(
+    depth: np.ndarray,
+    mask: np.ndarray,
+    K: np.ndarray,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+) -> np.ndarray:
     """CAD-frame coordinates of every pixel of an instance-id mask.
 
     Args:
@@ -119,8 +146,9 @@ def object_coordinates(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, rotat
     return out
 
 
-def handle_visible(model: ObjectModel, coords: np.ndarray, min_pixels: int = 20,
-                   min_fraction: float = 0.005) -> bool | None:
+def handle_visible(
+    model: ObjectModel, coords: np.ndarray, min_pixels: int = 20, min_fraction: float = 0.005
+) -> bool | None:
     """Whether a mug's handle shows among its visible pixels; None for other objects.
 
     Args:
@@ -136,7 +164,9 @@ def handle_visible(model: ObjectModel, coords: np.ndarray, min_pixels: int = 20,
         return None
     radius = model.params.get("body_outer_radius")
     if radius is None:
-        raise ValueError(f"model {model.name!r}: a mug needs params['body_outer_radius'] for handle visibility")
+        raise ValueError(
+            f"model {model.name!r}: a mug needs params['body_outer_radius'] for handle visibility"
+        )
     distance = np.hypot(coords[:, 0], coords[:, 2])
     count = int(np.count_nonzero(distance > float(radius) + HANDLE_RADIUS_MARGIN))
     needed = min(float(min_pixels), max(3.0, min_fraction * len(coords)))
@@ -226,8 +256,12 @@ class SceneLabels:
         return out
 
 
-def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixels: int = 20,
-                   handle_min_fraction: float = 0.005) -> SceneLabels:
+def compute_labels(
+    scene: SceneDescription,
+    render: LabelRender,
+    handle_min_pixels: int = 20,
+    handle_min_fraction: float = 0.005,
+) -> SceneLabels:
     """Labels of a rendered scene.
 
     Args:
@@ -246,9 +280,13 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
             f"got {render.amodal.shape[0]}"
         )
     mask = instance_map.astype(np.uint8)
-    _, _, ids, coords = _pixel_coordinates(render.depth, mask, scene.K,
-                                           np.array([o.R for o in objects]).reshape(-1, 3, 3),
-                                           np.array([o.t for o in objects]).reshape(-1, 3))
+    _, _, ids, coords = _pixel_coordinates(
+        render.depth,
+        mask,
+        scene.K,
+        np.array([o.R for o in objects]).reshape(-1, 3, 3),
+        np.array([o.t for o in objects]).reshape(-1, 3),
+    )
     # Pixel counts and visible boxes of every instance in one pass each, rather than a
     # full-image comparison and three reductions per object.
     counts = np.bincount(ids, minlength=256)
@@ -269,8 +307,14 @@ def compute_labels(scene: SceneDescription, render: LabelRender, handle_min_pixe
                 visib_fract=px_visib / px_all if px_all else 0.0,
                 bbox_visib=_slices_box(extent),
                 bbox_obj=bounding_box(render.amodal[k]),
-                handle_visible=None if obj.model.category != "mug" else handle_visible(
-                    obj.model, coords[ids == obj.instance_id], handle_min_pixels, handle_min_fraction),
+                handle_visible=None
+                if obj.model.category != "mug"
+                else handle_visible(
+                    obj.model,
+                    coords[ids == obj.instance_id],
+                    handle_min_pixels,
+                    handle_min_fraction,
+                ),
             )
         )
     depth = render.depth.astype(np.float32)

@@ -27,7 +27,14 @@ __all__ = ["SOURCES", "build_models", "held_out_instances", "normalize_models_co
 
 SOURCES = ("procedural", "mesh_folder", "bop")
 _KEYS = {
-    "procedural": {"source", "categories", "indices", "train_instances", "test_instances", "held_out_instances"},
+    "procedural": {
+        "source",
+        "categories",
+        "indices",
+        "train_instances",
+        "test_instances",
+        "held_out_instances",
+    },
     "mesh_folder": {"source", "mesh_dir", "unit"},
     "bop": {"source", "models_dir"},
 }
@@ -49,25 +56,40 @@ def normalize_models_config(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """
     source = cfg.get("source")
     if source not in SOURCES:
-        raise ValueError(f"models.source: unknown source {source!r}; expected one of {list(SOURCES)}")
+        raise ValueError(
+            f"models.source: unknown source {source!r}; expected one of {list(SOURCES)}"
+        )
     unknown = sorted(set(cfg) - _KEYS[source])
     if unknown:
-        raise ValueError(f"models: unknown keys {unknown} for source {source!r}; valid keys are {sorted(_KEYS[source])}")
+        raise ValueError(
+            f"models: unknown keys {unknown} for source {source!r}; "
+            f"valid keys are {sorted(_KEYS[source])}"
+        )
     if source == "procedural":
         from posenet.assets.categories import CATEGORY_IDS
 
         categories = list(cfg.get("categories") or CATEGORY_IDS)
         bad = [c for c in categories if c not in CATEGORY_IDS]
         if bad:
-            raise ValueError(f"models.categories: unknown categories {bad}; expected names from {sorted(CATEGORY_IDS)}")
+            raise ValueError(
+                f"models.categories: unknown categories {bad}; "
+                f"expected names from {sorted(CATEGORY_IDS)}"
+            )
         if len(set(categories)) != len(categories):
             raise ValueError(f"models.categories: repeated names in {categories}")
         indices = cfg.get("indices")
         if indices is not None:
-            if not isinstance(indices, list) or not indices or not all(
-                isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in indices
+            if (
+                not isinstance(indices, list)
+                or not indices
+                or not all(
+                    isinstance(i, int) and not isinstance(i, bool) and i >= 0 for i in indices
+                )
             ):
-                raise ValueError(f"models.indices: expected a non-empty list of instance indices >= 0, got {indices!r}")
+                raise ValueError(
+                    "models.indices: expected a non-empty list of instance indices >= 0, "
+                    f"got {indices!r}"
+                )
             if len(set(indices)) != len(indices):
                 raise ValueError(f"models.indices: repeated indices in {indices}")
         return {
@@ -119,8 +141,9 @@ def build_models(cfg: Mapping[str, Any]) -> list[ObjectModel]:
             splits = {m.split for m in models}
             if splits != {"train", "test"}:
                 raise ValueError(
-                    f"models.indices: held_out_instances needs both 'train' and 'test' instances, got "
-                    f"only {sorted(splits)}; add held-out indices or set held_out_instances: false"
+                    "models.indices: held_out_instances needs both 'train' and 'test' instances, "
+                    f"got only {sorted(splits)}; add held-out indices or set "
+                    "held_out_instances: false"
                 )
         return models
     if source == "mesh_folder":

@@ -46,7 +46,9 @@ def encode_coord_png(nocs: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """
     nocs = np.asarray(nocs, dtype=np.float64)
     if nocs.ndim != 3 or nocs.shape[2] != 3 or nocs.shape[:2] != np.shape(mask):
-        raise ValueError(f"nocs, mask: expected (H, W, 3) and (H, W), got {nocs.shape} and {np.shape(mask)}")
+        raise ValueError(
+            f"nocs, mask: expected (H, W, 3) and (H, W), got {nocs.shape} and {np.shape(mask)}"
+        )
     fg = np.asarray(mask) > 0
     if np.any(~np.isfinite(nocs[fg])) or np.any((nocs[fg] < -1e-6) | (nocs[fg] > 1 + 1e-6)):
         raise ValueError("nocs: expected finite values in [0, 1] on the instances")
@@ -85,13 +87,20 @@ def export_nocs(root: str | Path, output_dir: str | Path) -> Path:
         stem = f"{item['scene_id']:06d}"
         mask = item["mask"]
         if mask.max(initial=0) >= MASK_BACKGROUND:
-            raise ValueError(f"root: scene {stem} has instance id {mask.max()}, beyond NOCS's 8-bit mask")
+            raise ValueError(
+                f"root: scene {stem} has instance id {mask.max()}, beyond NOCS's 8-bit mask"
+            )
         write_png(folder / f"{stem}_color.png", cv2.cvtColor(item["rgb"], cv2.COLOR_RGB2BGR))
         depth_mm = np.clip(np.rint(item["depth"] * 1000.0), 0, 65535).astype(np.uint16)
         write_png(folder / f"{stem}_depth.png", depth_mm)
-        write_png(folder / f"{stem}_mask.png", np.where(mask > 0, mask, MASK_BACKGROUND).astype(np.uint8))
+        write_png(
+            folder / f"{stem}_mask.png", np.where(mask > 0, mask, MASK_BACKGROUND).astype(np.uint8)
+        )
         coord = encode_coord_png(item["nocs"], mask)
         write_png(folder / f"{stem}_coord.png", cv2.cvtColor(coord, cv2.COLOR_RGB2BGR))
-        lines = [f"{o['instance_id']} {CATEGORY_IDS.get(o['category'], 0)} {o['name']}" for o in item["objects"]]
+        lines = [
+            f"{o['instance_id']} {CATEGORY_IDS.get(o['category'], 0)} {o['name']}"
+            for o in item["objects"]
+        ]
         write_atomic(folder / f"{stem}_meta.txt", "\n".join(lines) + "\n")
     return out

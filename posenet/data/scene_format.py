@@ -108,7 +108,9 @@ def read_json(path: str | Path) -> Any:
         raise SceneFormatError(f"{path}: not a readable JSON file ({err})") from None
 
 
-def write_npz(path: str | Path, arrays: Mapping[str, np.ndarray], compress: Collection[str] = ()) -> None:
+def write_npz(
+    path: str | Path, arrays: Mapping[str, np.ndarray], compress: Collection[str] = ()
+) -> None:
     """Write arrays into an ``.npz`` readable by ``numpy.load``, with deterministic bytes.
 
     Args:
@@ -164,8 +166,14 @@ def write_png(path: str | Path, image: np.ndarray, compression: int = 1) -> None
     path = Path(path)
     # The "sub" filter with run-length matching encodes rendered images about twice as fast as
     # libpng's adaptive default, and smaller.
-    params = [cv2.IMWRITE_PNG_COMPRESSION, int(compression), cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB,
-              cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+    params = [
+        cv2.IMWRITE_PNG_COMPRESSION,
+        int(compression),
+        cv2.IMWRITE_PNG_FILTER,
+        cv2.IMWRITE_PNG_FILTER_SUB,
+        cv2.IMWRITE_PNG_STRATEGY,
+        cv2.IMWRITE_PNG_STRATEGY_RLE,
+    ]
     ok, data = cv2.imencode(".png", np.ascontiguousarray(image), params)
     if not ok:
         raise SceneFormatError(f"{path}: PNG encoding failed")
@@ -194,8 +202,12 @@ def write_models(models_dir: str | Path, models: Sequence[ObjectModel]) -> None:
     entries = []
     for model in models:
         file_name = f"{model.name}.ply"
-        write_atomic(models_dir / file_name,
-                     trimesh.exchange.ply.export_ply(model.mesh, encoding="binary", include_attributes=False))
+        write_atomic(
+            models_dir / file_name,
+            trimesh.exchange.ply.export_ply(
+                model.mesh, encoding="binary", include_attributes=False
+            ),
+        )
         entries.append(
             {
                 "name": model.name,
@@ -250,7 +262,9 @@ def read_models(models_dir: str | Path) -> dict[int, ObjectModel]:
 # ---------------------------------------------------------------------------------------- dataset
 def write_dataset_info(root: str | Path, info: Mapping[str, Any]) -> None:
     """Write ``root/dataset.json`` (adds the format name and version)."""
-    write_json(Path(root) / "dataset.json", {"format": FORMAT_NAME, "version": FORMAT_VERSION, **info})
+    write_json(
+        Path(root) / "dataset.json", {"format": FORMAT_NAME, "version": FORMAT_VERSION, **info}
+    )
 
 
 def is_native_dataset(root: str | Path) -> bool:
@@ -263,10 +277,13 @@ def read_dataset_info(root: str | Path) -> dict[str, Any]:
     path = Path(root) / "dataset.json"
     info = read_json(path)
     if not isinstance(info, dict) or info.get("format") != FORMAT_NAME:
-        raise SceneFormatError(f"{path}: not a {FORMAT_NAME} dataset (format {info.get('format')!r})")
+        raise SceneFormatError(
+            f"{path}: not a {FORMAT_NAME} dataset (format {info.get('format')!r})"
+        )
     if int(info.get("version", -1)) > FORMAT_VERSION:
         raise SceneFormatError(
-            f"{path}: format version {info.get('version')} is newer than this posenet reads ({FORMAT_VERSION})"
+            f"{path}: format version {info.get('version')} is newer than this posenet reads "
+            f"({FORMAT_VERSION})"
         )
     return info
 
@@ -281,7 +298,9 @@ def complete_scenes(root: str | Path) -> set[int]:
     scenes = Path(root) / "scenes"
     if not scenes.is_dir():
         return set()
-    return {int(p.name) for p in scenes.iterdir() if p.name.isdigit() and (p / "meta.json").is_file()}
+    return {
+        int(p.name) for p in scenes.iterdir() if p.name.isdigit() and (p / "meta.json").is_file()
+    }
 
 
 def remove_partial_scenes(root: str | Path) -> int:
@@ -296,8 +315,15 @@ def remove_partial_scenes(root: str | Path) -> int:
 
 
 # ---------------------------------------------------------------------------------------- scenes
-def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabels, split: str,
-                png_compression: int = 0, depth_compression: bool = False) -> Path:
+def write_scene(
+    root: str | Path,
+    index: int,
+    rgb: np.ndarray,
+    labels: SceneLabels,
+    split: str,
+    png_compression: int = 0,
+    depth_compression: bool = False,
+) -> Path:
     """Write one scene atomically.
 
     Args:
@@ -336,7 +362,9 @@ def write_scene(root: str | Path, index: int, rgb: np.ndarray, labels: SceneLabe
         "image_size": [int(H), int(W)],
         "K": [[float(v) for v in row] for row in labels.K],
         "depth_noise": noisy,
-        "table_normal": None if labels.table_normal is None else [float(v) for v in labels.table_normal],
+        "table_normal": None
+        if labels.table_normal is None
+        else [float(v) for v in labels.table_normal],
         "objects": [o.to_json() for o in labels.objects],
     }
     write_json(tmp / "meta.json", meta)

@@ -35,8 +35,9 @@ class SyntheticSample:
     scene: SceneDescription
 
 
-def visibility_failures(scene: SceneDescription, render: LabelRender, min_fraction: float,
-                        min_pixels: int) -> list[int]:
+def visibility_failures(
+    scene: SceneDescription, render: LabelRender, min_fraction: float, min_pixels: int
+) -> list[int]:
     """Instance ids of labelled objects below the visible fraction or pixel count."""
     failing = []
     for k, obj in enumerate(scene.labelled):
@@ -74,9 +75,13 @@ def synthesize_sample(
     sampler = config.scene
     best: tuple[SceneDescription, LabelRender] | None = None
     for _ in range(sampler.max_attempts):
-        scene = sample_scene(models, sampler, config.randomization, config.K, config.image_size, rng, backgrounds)
+        scene = sample_scene(
+            models, sampler, config.randomization, config.K, config.image_size, rng, backgrounds
+        )
         render = renderer.render_labels(scene)
-        failing = visibility_failures(scene, render, sampler.min_visible_fraction, sampler.min_visible_pixels)
+        failing = visibility_failures(
+            scene, render, sampler.min_visible_fraction, sampler.min_visible_pixels
+        )
         if failing:
             scene = scene.without(failing)
             render = renderer.render_labels(scene)
@@ -87,8 +92,9 @@ def synthesize_sample(
     scene, render = best
     if not scene.labelled:
         raise RuntimeError(
-            f"no visible object in {sampler.max_attempts} attempts: objects may be too small for image size "
-            f"{config.image_size} (min_visible_pixels={sampler.min_visible_pixels}) or out of view"
+            f"no visible object in {sampler.max_attempts} attempts: objects may be too small for "
+            f"image size {config.image_size} (min_visible_pixels={sampler.min_visible_pixels}) "
+            "or out of view"
         )
     labels = compute_labels(scene, render, config.handle_min_pixels, config.handle_min_fraction)
     if config.depth_sensor is not None:

@@ -31,9 +31,7 @@ from posenet.geometry.checks import (
 
 __all__ = ["box3d_iou", "box_corners"]
 
-_CORNER_SIGNS = np.array(
-    [[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)]
-)
+_CORNER_SIGNS = np.array([[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)])
 # The 12 edges: corners whose indices differ in exactly one bit, (start, end) with start < end.
 _EDGES = np.array([(k, k | bit) for bit in (4, 2, 1) for k in range(8) if not k & bit])
 # Points closer than this share of the box size to a face count as on it: covers the rounding
@@ -234,7 +232,9 @@ def box3d_iou(
         _check_rigid(name, pose)
     for name, size in zip(("size_a", "size_b"), sizes):
         if np.any(size <= 0.0):
-            raise ValueError(f"{name}: expected positive side lengths, got minimum {size.min():.3g}")
+            raise ValueError(
+                f"{name}: expected positive side lengths, got minimum {size.min():.3g}"
+            )
     try:
         lead = np.broadcast_shapes(
             poses[0].shape[:-2], sizes[0].shape[:-1], poses[1].shape[:-2], sizes[1].shape[:-1]

@@ -134,7 +134,10 @@ def backproject_depth(depth: ArrayLike, K: ArrayLike, mask: ArrayLike | None = N
     if mask is not None:
         m = as_tensor(mask, "mask").to(d.device)
         if m.dtype != torch.bool or m.shape != d.shape:
-            raise ValueError(f"mask: expected a bool array of shape {tuple(d.shape)}, got {m.dtype} {tuple(m.shape)}")
+            raise ValueError(
+                f"mask: expected a bool array of shape {tuple(d.shape)}, "
+                f"got {m.dtype} {tuple(m.shape)}"
+            )
         valid &= m
     rows, cols = torch.nonzero(valid, as_tuple=True)
     points = _pixels_to_points(cols.to(d.dtype), rows.to(d.dtype), d[rows, cols], Kt)
@@ -251,7 +254,9 @@ def crop_transform(box: ArrayLike, output_size: Sequence[int]) -> ArrayLike:
     x0, y0, x1, y1 = b.unbind(-1)
     if bool(((x1 <= x0) | (y1 <= y0)).any()):
         raise ValueError("box: expected x1 > x0 and y1 > y0, got an empty box")
-    if len(output_size) != 2 or any(not isinstance(n, (int, np.integer)) or n < 1 for n in output_size):
+    if len(output_size) != 2 or any(
+        not isinstance(n, (int, np.integer)) or n < 1 for n in output_size
+    ):
         raise ValueError(f"output_size: expected (h, w) positive ints, got {output_size!r}")
     height, width = output_size
     sx, sy = width / (x1 - x0), height / (y1 - y0)

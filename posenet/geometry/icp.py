@@ -305,8 +305,9 @@ def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
     total = weights.sum(-1)
     weighted = weights.unsqueeze(-1) * moved
     sum_p, sum_q = weighted.sum(-2), (weights.unsqueeze(-1) * matched).sum(-2)
-    cross = weighted.transpose(-1, -2) @ matched - sum_p.unsqueeze(-1) * sum_q.unsqueeze(-2) / (
-        total[..., None, None]
+    cross = (
+        weighted.transpose(-1, -2) @ matched
+        - sum_p.unsqueeze(-1) * sum_q.unsqueeze(-2) / (total[..., None, None])
     )
     u, _, vh = torch.linalg.svd(cross)
     # The reflection fix: flip the weakest axis when the best orthogonal map is improper.
@@ -629,7 +630,11 @@ def icp(
         raise ValueError(f"method: expected one of {', '.join(ICP_METHODS)}, got {method!r}")
     if backend not in ICP_BACKENDS:
         raise ValueError(f"backend: expected one of {', '.join(ICP_BACKENDS)}, got {backend!r}")
-    if isinstance(max_iterations, bool) or int(max_iterations) != max_iterations or max_iterations < 0:
+    if (
+        isinstance(max_iterations, bool)
+        or int(max_iterations) != max_iterations
+        or max_iterations < 0
+    ):
         raise ValueError(f"max_iterations: expected a non-negative integer, got {max_iterations!r}")
     if not float(max_correspondence_distance) > 0.0:
         raise ValueError(

@@ -131,7 +131,9 @@ def _prepare(
         if check_finite and not _all_finite(weights):
             raise ValueError("weights: expected finite values, got NaN or inf")
         if bool((weights < 0).any()):
-            raise ValueError(f"weights: expected values >= 0, got a minimum of {float(weights.min()):.3g}")
+            raise ValueError(
+                f"weights: expected values >= 0, got a minimum of {float(weights.min()):.3g}"
+            )
     for name, value in (("src", src), ("dst", dst)):
         if check_finite and not _all_finite(value):
             raise ValueError(f"{name}: expected finite values, got NaN or inf")

@@ -83,17 +83,29 @@ def _check_inputs(src: Tensor, dst: Tensor, mask: Tensor | None) -> Tensor:
     if mask is None:
         mask = torch.ones(src.shape[:-1], dtype=torch.bool, device=src.device)
     elif not isinstance(mask, Tensor) or mask.dtype != torch.bool or mask.shape != src.shape[:-1]:
-        given = f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, Tensor) else type(mask).__name__
-        raise ValueError(f"mask: expected a bool tensor of shape {tuple(src.shape[:-1])}, got {given}")
+        given = (
+            f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, Tensor) else type(mask).__name__
+        )
+        raise ValueError(
+            f"mask: expected a bool tensor of shape {tuple(src.shape[:-1])}, got {given}"
+        )
     for name, value in (("src", src), ("dst", dst)):
         # A finite total proves every value finite; only otherwise look at the valid points.
-        if not bool(torch.isfinite(value.sum())) and not bool((torch.isfinite(value).all(-1) | ~mask).all()):
-            raise ValueError(f"{name}: expected finite values at valid (mask=True) points, got NaN or inf")
+        if not bool(torch.isfinite(value.sum())) and not bool(
+            (torch.isfinite(value).all(-1) | ~mask).all()
+        ):
+            raise ValueError(
+                f"{name}: expected finite values at valid (mask=True) points, got NaN or inf"
+            )
     return mask
 
 
 def _check_options(
-    threshold: float, confidence: float, max_iterations: int, min_inlier_ratio: float, chunk_size: int
+    threshold: float,
+    confidence: float,
+    max_iterations: int,
+    min_inlier_ratio: float,
+    chunk_size: int,
 ) -> None:
     if not (math.isfinite(threshold) and threshold > 0):
         raise ValueError(f"threshold: expected a positive number, got {threshold!r}")
@@ -154,21 +166,27 @@ def _coefficient_rows(scale: Tensor, R: Tensor, t: Tensor) -> Tensor:
     # ||s R x + t - y||^2 = s^2 |x|^2 + |y|^2 + |t|^2 + 2 s (R^T t).x - 2 t.y - 2 s <R, y x^T>.
     rotated_t = (R * t.unsqueeze(1)).sum(0)
     return torch.cat(
-        [(scale * scale)[None], torch.ones_like(scale)[None], (t * t).sum(0, keepdim=True),
-         2 * scale * rotated_t, -2 * t, -2 * scale * R.reshape(9, -1)],
+        [
+            (scale * scale)[None],
+            torch.ones_like(scale)[None],
+            (t * t).sum(0, keepdim=True),
+            2 * scale * rotated_t,
+            -2 * t,
+            -2 * scale * R.reshape(9, -1),
+        ],
     )
 
 
-def _sample_positions(
-    counts: Tensor, hypotheses: int, generator: torch.Generator | None
-) -> Tensor:
+def _sample_positions(counts: Tensor, hypotheses: int, generator: torch.Generator | None) -> Tensor:
     """``SAMPLE_SIZE`` distinct positions in [0, counts) per hypothesis, shape (A, H, 5).
 
     Floyd's algorithm, vectorised over instances and hypotheses: step j draws r in [0, n - 5 + j]
     and takes n - 5 + j instead when r is already chosen, which yields a uniform random subset.
     """
     u = torch.rand(
-        (counts.shape[0], hypotheses, SAMPLE_SIZE), generator=generator, dtype=torch.float64,
+        (counts.shape[0], hypotheses, SAMPLE_SIZE),
+        generator=generator,
+        dtype=torch.float64,
         device=counts.device,
     )
     chosen = torch.empty(u.shape, dtype=torch.long, device=counts.device)
@@ -196,6 +214,7 @@ def _horn_tables(device: torch.device) -> tuple[Tensor, Tensor, Tensor]:
     symmetric matrix N(M) (quaternions (w, x, y, z)); for each of the 16 entries of a 4x4 matrix,
     the flat indices of its 3x3 minor (144,); and the cofactor signs (16, 1).
     """
+
     # Horn (1987) writes N from S = M^T, S_ab = sum x_a y_b; tr(R(q)^T M) = q^T N q.
     def entry(a: int, b: int) -> int:
         return 3 * b + a  # S_ab = M_ba
@@ -358,7 +377,12 @@ def _sample_fits(
         return (a.unsqueeze(2) * b.unsqueeze(1)).mean(0)  # (3, 3, S): mean of a b^T
 
     return _similarity_from_moments(
-        src_mean, dst_mean, covariance(x, x), covariance(y, y), covariance(y, x), with_scale,
+        src_mean,
+        dst_mean,
+        covariance(x, x),
+        covariance(y, y),
+        covariance(y, x),
+        with_scale,
         sample_src.dtype,
     )
 
@@ -529,15 +553,32 @@ def ransac_umeyama(
 
     with torch.no_grad():
         if legacy:
-            scale, R, t, fitted = umeyama_with_validity(src_flat, dst_flat, valid.to(dtype), with_scale)
+            scale, R, t, fitted = umeyama_with_validity(
+                src_flat, dst_flat, valid.to(dtype), with_scale
+            )
             result = RansacResult(
-                scale=scale, R=R, t=t, inliers=valid.clone(), success=fitted,
-                inlier_ratio=(counts > 0).to(dtype), iterations=torch.zeros_like(counts),
+                scale=scale,
+                R=R,
+                t=t,
+                inliers=valid.clone(),
+                success=fitted,
+                inlier_ratio=(counts > 0).to(dtype),
+                iterations=torch.zeros_like(counts),
             )
         else:
             result = _ransac(
-                src_flat, dst_flat, valid, counts, with_scale, threshold, diameters,
-                confidence, max_iterations, min_inlier_ratio, chunk_size, generator,
+                src_flat,
+                dst_flat,
+                valid,
+                counts,
+                with_scale,
+                threshold,
+                diameters,
+                confidence,
+                max_iterations,
+                min_inlier_ratio,
+                chunk_size,
+                generator,
             )
     return RansacResult(
         scale=result.scale.reshape(batch),
@@ -673,6 +714,11 @@ def _ransac(
     inlier_ratio = inliers.sum(-1, dtype=torch.int32) / counts.clamp_min(1)
     success = found & refitted & (inlier_ratio >= min_inlier_ratio)
     return RansacResult(
-        scale=scale, R=R, t=t, inliers=inliers, success=success,
-        inlier_ratio=inlier_ratio.to(dtype), iterations=iterations,
+        scale=scale,
+        R=R,
+        t=t,
+        inliers=inliers,
+        success=success,
+        inlier_ratio=inlier_ratio.to(dtype),
+        iterations=iterations,
     )

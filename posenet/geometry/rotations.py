@@ -151,7 +151,9 @@ def to_matrix(x: Tensor, representation: str) -> Tensor:
         cross = torch.linalg.vector_norm(torch.linalg.cross(first, second), dim=-1)
         scale = torch.linalg.vector_norm(first, dim=-1) * torch.linalg.vector_norm(second, dim=-1)
         if bool((cross <= rtol * scale).any()):
-            raise ValueError("x: expected two non-parallel, non-zero 3-vectors, got a degenerate 6D input")
+            raise ValueError(
+                "x: expected two non-parallel, non-zero 3-vectors, got a degenerate 6D input"
+            )
         return roma.special_gramschmidt(columns.transpose(-1, -2))
     M = x.unflatten(-1, (3, 3))
     # The cofactors (cross products of rows) have norm ~ s1 * s2: zero iff rank(M) < 2.
@@ -233,9 +235,7 @@ def _extrinsic_xyz_to_matrix(angles: Tensor) -> Tensor:
 def _canonical_quaternion(q: Tensor) -> Tensor:
     x, y, z, w = q.unbind(-1)
     # Of q and -q keep the one with w > 0; at w == 0 the first non-zero of x, y, z is positive.
-    flip = (w < 0) | (
-        (w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0)))))
-    )
+    flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
     return torch.where(flip[..., None], -q, q)
 
 

@@ -114,7 +114,9 @@ class Symmetry:
         continuous = tuple(self.continuous)
         for k, c in enumerate(continuous):
             if not isinstance(c, ContinuousAxis):
-                raise ValueError(f"continuous[{k}]: expected a ContinuousAxis, got {type(c).__name__}")
+                raise ValueError(
+                    f"continuous[{k}]: expected a ContinuousAxis, got {type(c).__name__}"
+                )
         if len(continuous) > 1:
             # Two distinct continuous axes make the object a sphere; BOP has no such object and
             # the closed forms below assume one axis.
@@ -241,7 +243,8 @@ class Symmetry:
             and np.allclose(self.discrete, other.discrete, atol=1e-9)
             and len(self.continuous) == len(other.continuous)
             and all(
-                np.allclose(a.axis, b.axis, atol=1e-9) and np.allclose(a.offset, b.offset, atol=1e-9)
+                np.allclose(a.axis, b.axis, atol=1e-9)
+                and np.allclose(a.offset, b.offset, atol=1e-9)
                 for a, b in zip(self.continuous, other.continuous)
             )
         )
@@ -292,9 +295,7 @@ def _skew(v: Tensor) -> Tensor:
 
     zero = torch.zeros_like(v[..., 0])
     x, y, z = v.unbind(-1)
-    return torch.stack(
-        [zero, -z, y, z, zero, -x, -y, x, zero], dim=-1
-    ).reshape(*v.shape[:-1], 3, 3)
+    return torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1).reshape(*v.shape[:-1], 3, 3)
 
 
 def closest_symmetric_rotation(
@@ -328,7 +329,8 @@ def closest_symmetric_rotation(
 
     if R_est.shape[-2:] != (3, 3) or R_gt.shape[-2:] != (3, 3):
         raise ValueError(
-            f"R_est, R_gt: expected shape (..., 3, 3), got {tuple(R_est.shape)} and {tuple(R_gt.shape)}"
+            "R_est, R_gt: expected shape (..., 3, 3), "
+            f"got {tuple(R_est.shape)} and {tuple(R_gt.shape)}"
         )
     batch = torch.broadcast_shapes(R_est.shape[:-2], R_gt.shape[:-2])
     if rotations is None:

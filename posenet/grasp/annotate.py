@@ -33,11 +33,11 @@ from tqdm import tqdm
 
 from posenet.assets.categories import CATEGORIES
 from posenet.assets.model import ObjectModel
+from posenet.atomic_io import write_atomic
 from posenet.grasp.grasps import FORMAT_VERSION
 from posenet.grasp.gripper import ParallelJawGripper
 from posenet.grasp.quality import FRICTION_GRID
 from posenet.grasp.synthesis import MODES, synthesize_grasps
-from posenet.atomic_io import write_atomic
 
 __all__ = ["INDEX_FILE", "SOURCES", "AnnotateConfig", "annotate_models", "load_models", "main"]
 

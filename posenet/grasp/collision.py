@@ -220,7 +220,7 @@ def _point_tests(
     between = torch.zeros(poses.shape[0], dtype=torch.int64)
     for g, local in _local_point_chunks(target, poses):
 
-        def row(values: Tensor) -> Tensor:
+        def row(values: Tensor, g: Tensor = g) -> Tensor:
             return values[g].to(torch.float32)
 
         x, y, z = local.unbind(-1)

@@ -9,8 +9,9 @@ the width the contact distance plus a margin on each side (capped at the maximum
 approach direction is drawn uniformly about the closing axis (6-DOF) or is ``-up`` (top-down:
 three translations and a rotation about the vertical), and the depth is drawn from ``depths``
 among those at which the gripper clears the object behind the contacts and the support plane
-(all of them when none does). Every candidate is then labelled at its final pose (:func:`posenet.grasp.labelling.label_grasps`):
-re-cast contacts, ``mu_min``, collisions with the object and the support plane, emptiness.
+(all of them when none does). Every candidate is then labelled at its final pose
+(:func:`posenet.grasp.labelling.label_grasps`): re-cast contacts, ``mu_min``, collisions with the
+object and the support plane, emptiness.
 
 Why the depth draw looks at the object: the depth is how far the fingertips reach past the
 closing line (:mod:`posenet.grasp.gripper`), so with fingers of fixed length the palm sits

@@ -261,9 +261,16 @@ def fit_nocs_similarity(
         )
     valid = _check_correspondences(nocs, points, valid, "nocs")
     result, reasons = _run_ransac(
-        nocs - 0.5, points, valid, with_scale=True, diameter=None, threshold=threshold,
-        max_iterations=max_iterations, min_inlier_ratio=min_inlier_ratio,
-        legacy_ransac=legacy_ransac, seed=seed,
+        nocs - 0.5,
+        points,
+        valid,
+        with_scale=True,
+        diameter=None,
+        threshold=threshold,
+        max_iterations=max_iterations,
+        min_inlier_ratio=min_inlier_ratio,
+        legacy_ransac=legacy_ransac,
+        seed=seed,
     )
     measured = valid if box_size == "legacy" else result.inliers & valid
     size = nocs_box_size(nocs, measured, result.scale, box_size, percentile)
@@ -318,9 +325,16 @@ def fit_rigid(
             f"extents: expected shape ({points.shape[0]}, 3), got {tuple(extents.shape)}"
         )
     result, reasons = _run_ransac(
-        object_points, points, valid, with_scale=False, diameter=diameter, threshold=threshold,
-        max_iterations=max_iterations, min_inlier_ratio=min_inlier_ratio,
-        legacy_ransac=legacy_ransac, seed=seed,
+        object_points,
+        points,
+        valid,
+        with_scale=False,
+        diameter=diameter,
+        threshold=threshold,
+        max_iterations=max_iterations,
+        min_inlier_ratio=min_inlier_ratio,
+        legacy_ransac=legacy_ransac,
+        seed=seed,
     )
     return _masked_fit(result.scale, result.R, result.t, extents, result.success, reasons, result)
 

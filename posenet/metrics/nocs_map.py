@@ -75,8 +75,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from posenet.atomic_io import write_atomic
 from posenet.assets.categories import CATEGORIES, SYMMETRIC_CATEGORIES
+from posenet.atomic_io import write_atomic
 from posenet.geometry.boxes import box3d_iou, box_corners
 from posenet.geometry.checks import (
     RESULTS_ROTATION_TOLERANCE,

@@ -42,7 +42,9 @@ def _load_state_dict(module: nn.Module, weights_path: str | os.PathLike) -> None
     if isinstance(state, dict) and "state_dict" in state:
         state = state["state_dict"]
     if not isinstance(state, dict):
-        raise ValueError(f"weights_path: expected a state_dict in {path}, got {type(state).__name__}")
+        raise ValueError(
+            f"weights_path: expected a state_dict in {path}, got {type(state).__name__}"
+        )
     # The classifier is dropped from the encoder: its weights are neither needed nor required.
     state = {k: v for k, v in state.items() if not k.startswith("fc.")}
     missing, unexpected = module.load_state_dict(state, strict=False)
@@ -69,7 +71,9 @@ class ResNetEncoder(nn.Module):
         strides: their strides, (2, 4, 8, 16, 32).
     """
 
-    def __init__(self, depth: int = 18, weights_path: str | os.PathLike | None = None, in_channels: int = 3) -> None:
+    def __init__(
+        self, depth: int = 18, weights_path: str | os.PathLike | None = None, in_channels: int = 3
+    ) -> None:
         super().__init__()
         from torchvision.models import resnet18, resnet34
 
@@ -81,7 +85,9 @@ class ResNetEncoder(nn.Module):
             _load_state_dict(network, weights_path)
         if in_channels != 3:
             rgb_weight = network.conv1.weight.detach()
-            network.conv1 = nn.Conv2d(in_channels, 64, kernel_size=7, stride=2, padding=3, bias=False)
+            network.conv1 = nn.Conv2d(
+                in_channels, 64, kernel_size=7, stride=2, padding=3, bias=False
+            )
             if weights_path is not None and in_channels > 3:
                 # Loaded RGB filters stay; the extra input channels start at zero, so the
                 # network starts as the pretrained one and learns to use them.
@@ -90,7 +96,9 @@ class ResNetEncoder(nn.Module):
                     network.conv1.weight[:, :3] = rgb_weight
         self.stem = nn.Sequential(network.conv1, network.bn1, network.relu)
         self.pool = network.maxpool
-        self.layers = nn.ModuleList([network.layer1, network.layer2, network.layer3, network.layer4])
+        self.layers = nn.ModuleList(
+            [network.layer1, network.layer2, network.layer3, network.layer4]
+        )
         self.channels = (64, 64, 128, 256, 512)
         self.strides = (2, 4, 8, 16, 32)
 
@@ -134,7 +142,9 @@ class SmallEncoder(nn.Module):
         strides: ``stem_stride * 2 ** k`` per level k.
     """
 
-    def __init__(self, base_channels: int = 16, levels: int = 5, in_channels: int = 3, stem_stride: int = 1) -> None:
+    def __init__(
+        self, base_channels: int = 16, levels: int = 5, in_channels: int = 3, stem_stride: int = 1
+    ) -> None:
         super().__init__()
         if base_channels < 1 or levels < 2:
             raise ValueError(
@@ -145,7 +155,9 @@ class SmallEncoder(nn.Module):
         self.channels = tuple(base_channels * 2**k for k in range(levels))
         self.strides = tuple(stem_stride * 2**k for k in range(levels))
         blocks = [_conv_block(in_channels, self.channels[0], stride=stem_stride)]
-        blocks += [_conv_block(self.channels[k - 1], self.channels[k], stride=2) for k in range(1, levels)]
+        blocks += [
+            _conv_block(self.channels[k - 1], self.channels[k], stride=2) for k in range(1, levels)
+        ]
         self.blocks = nn.ModuleList(blocks)
 
     def forward(self, image: Tensor) -> list[Tensor]:
@@ -177,11 +189,20 @@ def build_encoder(
         stem_stride: stride of the small encoder's first level (the ResNets' is 2).
     """
     if name in ("resnet18", "resnet34"):
-        return ResNetEncoder(int(name[len("resnet"):]), weights_path=weights_path, in_channels=in_channels)
+        return ResNetEncoder(
+            int(name[len("resnet") :]), weights_path=weights_path, in_channels=in_channels
+        )
     if name == "small":
         if weights_path is not None:
-            raise ValueError("weights_path: only the ResNet encoders load weights, got one for 'small'")
-        return SmallEncoder(base_channels=base_channels, levels=levels, in_channels=in_channels, stem_stride=stem_stride)
+            raise ValueError(
+                "weights_path: only the ResNet encoders load weights, got one for 'small'"
+            )
+        return SmallEncoder(
+            base_channels=base_channels,
+            levels=levels,
+            in_channels=in_channels,
+            stem_stride=stem_stride,
+        )
     raise ValueError(f"encoder: unknown name {name!r}; expected one of {list(ENCODERS)}")
 
 
@@ -217,7 +238,10 @@ class UNetDecoder(nn.Module):
     ) -> None:
         super().__init__()
         if output_stride not in strides:
-            raise ValueError(f"output_stride: expected one of the encoder strides {list(strides)}, got {output_stride}")
+            raise ValueError(
+                f"output_stride: expected one of the encoder strides {list(strides)}, "
+                f"got {output_stride}"
+            )
         self.output_stride = output_stride
         self.global_context = bool(global_context)
         self.levels = [k for k, s in enumerate(strides) if s >= output_stride]
@@ -238,7 +262,9 @@ class UNetDecoder(nn.Module):
             x = torch.cat([x, x.mean(dim=(-2, -1), keepdim=True).expand_as(x)], dim=1)
         for block, k in zip(self.blocks, reversed(self.levels[:-1])):
             skip = features[k]
-            x = nn.functional.interpolate(x, size=skip.shape[-2:], mode="bilinear", align_corners=False)
+            x = nn.functional.interpolate(
+                x, size=skip.shape[-2:], mode="bilinear", align_corners=False
+            )
             x = block(torch.cat([x, skip], dim=1))
         return x
 
@@ -273,9 +299,15 @@ class EncoderDecoder(nn.Module):
         global_context: bool = False,
     ) -> None:
         super().__init__()
-        self.encoder = build_encoder(encoder, weights_path, base_channels, levels, in_channels, stem_stride)
+        self.encoder = build_encoder(
+            encoder, weights_path, base_channels, levels, in_channels, stem_stride
+        )
         self.decoder = UNetDecoder(
-            self.encoder.channels, self.encoder.strides, output_stride, decoder_width, decoder_min_width,
+            self.encoder.channels,
+            self.encoder.strides,
+            output_stride,
+            decoder_width,
+            decoder_min_width,
             global_context,
         )
         self.out_channels = self.decoder.out_channels

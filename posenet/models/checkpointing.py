@@ -28,7 +28,9 @@ __all__ = ["AtomicCheckpointIO", "LastStepCheckpoint"]
 class AtomicCheckpointIO(TorchCheckpointIO):
     """TorchCheckpointIO that writes each checkpoint to a temporary file, then renames it."""
 
-    def save_checkpoint(self, checkpoint: dict[str, Any], path: str | os.PathLike, storage_options: Any = None) -> None:
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: str | os.PathLike, storage_options: Any = None
+    ) -> None:
         with atomic_destination(path) as tmp:
             super().save_checkpoint(checkpoint, tmp, storage_options)
 
@@ -43,10 +45,14 @@ class LastStepCheckpoint(ModelCheckpoint):
             must be true for ``last.ckpt`` to exist.
     """
 
-    def __init__(self, *args: Any, last_every_n_train_steps: int | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, last_every_n_train_steps: int | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         if last_every_n_train_steps is not None and last_every_n_train_steps < 0:
-            raise ValueError(f"last_every_n_train_steps: expected >= 0 or None, got {last_every_n_train_steps}")
+            raise ValueError(
+                f"last_every_n_train_steps: expected >= 0 or None, got {last_every_n_train_steps}"
+            )
         self.last_every_n_train_steps = last_every_n_train_steps or 0
         self._last_saved_step = -1
 
@@ -57,10 +63,16 @@ class LastStepCheckpoint(ModelCheckpoint):
             self._last_saved_step = trainer.global_step
 
     def _refresh_last(self, trainer: pl.Trainer) -> None:
-        if self.save_last and self._last_saved_step != trainer.global_step and not trainer.sanity_checking:
+        if (
+            self.save_last
+            and self._last_saved_step != trainer.global_step
+            and not trainer.sanity_checking
+        ):
             self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
 
-    def on_train_batch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule, *args: Any, **kwargs: Any) -> None:
+    def on_train_batch_end(
+        self, trainer: pl.Trainer, pl_module: pl.LightningModule, *args: Any, **kwargs: Any
+    ) -> None:
         super().on_train_batch_end(trainer, pl_module, *args, **kwargs)
         every = self.last_every_n_train_steps
         if every and trainer.global_step % every == 0:

@@ -122,7 +122,9 @@ def viewing_rotation(t: Tensor) -> Tensor:
     c = direction[..., 2]
     zero = torch.zeros_like(c)
     vx, vy, vz = v.unbind(-1)
-    skew = torch.stack([zero, -vz, vy, vz, zero, -vx, -vy, vx, zero], dim=-1).reshape(*v.shape[:-1], 3, 3)
+    skew = torch.stack([zero, -vz, vy, vz, zero, -vx, -vy, vx, zero], dim=-1).reshape(
+        *v.shape[:-1], 3, 3
+    )
     eye = torch.eye(3, dtype=t.dtype, device=t.device).expand_as(skew)
     # Rodrigues for unit vectors a -> b: I + [v]x + [v]x^2 / (1 + a.b); 1 + a.b > 1 for t_z > 0.
     return eye + skew + skew @ skew / (1.0 + c)[..., None, None]

@@ -37,7 +37,12 @@ from posenet.metrics.pose_accuracy import PoseAccuracy
 from posenet.models.backbones import EncoderDecoder
 from posenet.models.geometric_input import input_channels, network_input
 from posenet.models.image_normalization import ImageNormalization
-from posenet.models.losses import COORDINATE_LOSSES, mask_loss, symmetric_coordinate_loss, symmetric_coordinate_targets
+from posenet.models.losses import (
+    COORDINATE_LOSSES,
+    mask_loss,
+    symmetric_coordinate_loss,
+    symmetric_coordinate_targets,
+)
 from posenet.models.metric_logging import log_pose_accuracy
 from posenet.models.optimization import configure_optimization, optimization_options
 
@@ -73,7 +78,8 @@ class DenseCorrespondence(pl.LightningModule):
         mask_threshold: probability above which a pixel is used for the fit.
         ransac_threshold: RANSAC inlier threshold, a fraction of the model diameter.
         ransac_iterations: most RANSAC hypotheses per object.
-        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
+        optimization: optimiser and schedule
+            (:func:`posenet.models.optimization.optimization_options`).
     """
 
     frame: str = "extent"
@@ -102,7 +108,8 @@ class DenseCorrespondence(pl.LightningModule):
         super().__init__()
         if coordinates not in COORDINATE_LOSSES:
             raise ValueError(
-                f"coordinates: unknown kind {coordinates!r}; expected one of {list(COORDINATE_LOSSES)}"
+                f"coordinates: unknown kind {coordinates!r}; "
+                f"expected one of {list(COORDINATE_LOSSES)}"
             )
         if num_classes < 1:
             raise ValueError(f"num_classes: expected >= 1, got {num_classes}")
@@ -113,8 +120,15 @@ class DenseCorrespondence(pl.LightningModule):
         self.save_hyperparameters()
         self.normalize_image = ImageNormalization()
         self.network = EncoderDecoder(
-            encoder, output_stride, weights_path, base_channels, levels, decoder_width,
-            in_channels=channels, stem_stride=stem_stride, global_context=global_context,
+            encoder,
+            output_stride,
+            weights_path,
+            base_channels,
+            levels,
+            decoder_width,
+            in_channels=channels,
+            stem_stride=stem_stride,
+            global_context=global_context,
         )
         self.per_class = 1 + 3 * (bins if coordinates == "bins" else 1)
         width = self.network.out_channels
@@ -144,7 +158,9 @@ class DenseCorrespondence(pl.LightningModule):
         points in metres ("extent") or NOCS coordinates minus 0.5 ("nocs")."""
         if self.frame == "nocs":
             return normalized - 0.5
-        return (normalized - 0.5) * batch["extents"][..., None, None] + batch["center"][..., None, None]
+        return (normalized - 0.5) * batch["extents"][..., None, None] + batch["center"][
+            ..., None, None
+        ]
 
     def fit_target(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """The ground-truth pose the fitted pose is compared with: the CAD pose ``(R, t)``
@@ -161,7 +177,11 @@ class DenseCorrespondence(pl.LightningModule):
 
     # ----------------------------------------------------------------- network
     def forward(
-        self, rgb: Tensor, class_index: Tensor, points: Tensor | None = None, K_crop: Tensor | None = None
+        self,
+        rgb: Tensor,
+        class_index: Tensor,
+        points: Tensor | None = None,
+        K_crop: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Mask logits and coordinate outputs of the crop's class.
 
@@ -176,9 +196,14 @@ class DenseCorrespondence(pl.LightningModule):
             "bins", logits (B, 3, bins, L, L).
         """
         if class_index.shape != rgb.shape[:1]:
-            raise ValueError(f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}")
+            raise ValueError(
+                f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}"
+            )
         if bool((class_index < 0).any() or (class_index >= self.hparams.num_classes).any()):
-            raise ValueError(f"class_index: expected values in [0, {self.hparams.num_classes}), got {class_index.tolist()}")
+            raise ValueError(
+                f"class_index: expected values in [0, {self.hparams.num_classes}), "
+                f"got {class_index.tolist()}"
+            )
         image = network_input(self.normalize_image(rgb), self.hparams.inputs, points, K_crop)
         features = self.head(self.network(image))
         b, _, h, w = features.shape
@@ -220,7 +245,9 @@ class DenseCorrespondence(pl.LightningModule):
         return total
 
     # ----------------------------------------------------------------- pose fitting
-    def fit_pose(self, batch: dict[str, Tensor], seed: int = 0) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def fit_pose(
+        self, batch: dict[str, Tensor], seed: int = 0
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """Poses fitted to the predicted correspondences, as evaluation fits them
         (:func:`posenet.inference.dense_fitting.fit_nocs_similarity` or
         :func:`~posenet.inference.dense_fitting.fit_rigid`: SPD's corrected RANSAC-Umeyama).
@@ -237,15 +264,28 @@ class DenseCorrespondence(pl.LightningModule):
         mask_logits, prediction = self.predict(batch)
         normalized = self.decode_coordinates(prediction)
         points = batch["points"]
-        valid = ((torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)).flatten(1)
+        valid = (
+            (torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)
+        ).flatten(1)
         dst = flatten_crop_grid(points).double()
-        options = {"threshold": self.hparams.ransac_threshold, "max_iterations": self.hparams.ransac_iterations, "seed": seed}
+        options = {
+            "threshold": self.hparams.ransac_threshold,
+            "max_iterations": self.hparams.ransac_iterations,
+            "seed": seed,
+        }
         if self.frame == "nocs":
             fit = fit_nocs_similarity(flatten_crop_grid(normalized).double(), dst, valid, **options)
         else:
             src = flatten_crop_grid(self.fit_source(normalized, batch)).double()
             # The box diagonal bounds the model's diameter from above.
-            fit = fit_rigid(src, dst, valid, extents=batch["extents"].double(), diameter=batch["diagonal"].double(), **options)
+            fit = fit_rigid(
+                src,
+                dst,
+                valid,
+                extents=batch["extents"].double(),
+                diameter=batch["diagonal"].double(),
+                **options,
+            )
         dtype = points.dtype
         return fit.scale.to(dtype), fit.R.to(dtype), fit.t.to(dtype), fit.success
 
@@ -254,7 +294,9 @@ class DenseCorrespondence(pl.LightningModule):
         R_gt, t_gt = self.fit_target(batch)
         # A failed fit may hold NaN; its error is replaced by inf and it counts as a miss.
         R_safe = torch.where(success[:, None, None], R, R_gt)
-        errors = symmetric_rotation_error(R_safe, R_gt, batch.get("symmetry_axis"), batch.get("symmetry_rotations"))
+        errors = symmetric_rotation_error(
+            R_safe, R_gt, batch.get("symmetry_axis"), batch.get("symmetry_rotations")
+        )
         errors = torch.where(success, errors, torch.full_like(errors, float("inf")))
         return R, t, success, R_gt, t_gt, errors
 
@@ -271,11 +313,20 @@ class DenseCorrespondence(pl.LightningModule):
         """
         _, t, success, _, t_gt, rotation = self._fit_and_errors(batch, seed)
         translation = translation_error(t, t_gt)
-        return rotation, torch.where(success, translation, torch.full_like(translation, float("inf")))
+        return rotation, torch.where(
+            success, translation, torch.full_like(translation, float("inf"))
+        )
 
     def _evaluate(self, batch: dict[str, Tensor], batch_idx: int, metric: PoseAccuracy) -> None:
         R, t, success, R_gt, t_gt, errors = self._fit_and_errors(batch, batch_idx)
-        metric.update(torch.nan_to_num(R), torch.nan_to_num(t), R_gt, t_gt, success=success, rotation_errors=errors)
+        metric.update(
+            torch.nan_to_num(R),
+            torch.nan_to_num(t),
+            R_gt,
+            t_gt,
+            success=success,
+            rotation_errors=errors,
+        )
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         total, _, _ = self._loss(batch)

@@ -36,7 +36,6 @@ from posenet.geometry.rotations import rotation_angle
 from posenet.metrics.pose import symmetric_rotation_error, translation_error
 from posenet.metrics.pose_accuracy import PoseAccuracy
 from posenet.models.backbones import build_encoder
-from posenet.models.geometric_input import input_channels, network_input
 from posenet.models.crop_pose import (
     allocentric_to_egocentric,
     egocentric_to_allocentric,
@@ -44,6 +43,7 @@ from posenet.models.crop_pose import (
     site_to_translation,
     translation_to_site,
 )
+from posenet.models.geometric_input import input_channels, network_input
 from posenet.models.image_normalization import ImageNormalization
 from posenet.models.losses import ROTATION_LOSSES, rotation_loss
 from posenet.models.metric_logging import log_pose_accuracy
@@ -71,7 +71,8 @@ class DirectPose(pl.LightningModule):
         allocentric: predict the allocentric rotation (converted with the predicted translation).
         rotation_weight: weight of the rotation loss.
         translation_weight: weight of the L1 loss on the scale-invariant translation.
-        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
+        optimization: optimiser and schedule
+            (:func:`posenet.models.optimization.optimization_options`).
         inputs: "rgb", or "rgbd" to add the crop's depth (:mod:`posenet.models.geometric_input`).
         pooling: "mean" (global average of the coarsest map) or "flatten" (the whole coarsest
             map, ``crop_size / stride`` squared cells, as one vector).
@@ -98,13 +99,19 @@ class DirectPose(pl.LightningModule):
         if pooling not in POOLINGS:
             raise ValueError(f"pooling: unknown kind {pooling!r}; expected one of {list(POOLINGS)}")
         if loss not in ROTATION_LOSSES:
-            raise ValueError(f"loss: unknown rotation loss {loss!r}; expected one of {list(ROTATION_LOSSES)}")
+            raise ValueError(
+                f"loss: unknown rotation loss {loss!r}; expected one of {list(ROTATION_LOSSES)}"
+            )
         if num_classes < 0 or crop_size < 8:
-            raise ValueError(f"num_classes, crop_size: expected >= 0 and >= 8, got {num_classes} and {crop_size}")
+            raise ValueError(
+                f"num_classes, crop_size: expected >= 0 and >= 8, got {num_classes} and {crop_size}"
+            )
         optimization_options(optimization)
         self.save_hyperparameters()
         self.normalize = ImageNormalization()
-        self.encoder = build_encoder(encoder, weights_path, base_channels=base_channels, in_channels=input_channels(inputs))
+        self.encoder = build_encoder(
+            encoder, weights_path, base_channels=base_channels, in_channels=input_channels(inputs)
+        )
         cells = 1
         if pooling == "flatten":
             cells = math.ceil(crop_size / self.encoder.strides[-1]) ** 2
@@ -130,24 +137,43 @@ class DirectPose(pl.LightningModule):
             K_crop: intrinsics of the label-resolution crops, (B, 3, 3), for ``inputs="rgbd"``.
         """
         if rgb.shape[-1] != self.hparams.crop_size and self.hparams.pooling == "flatten":
-            raise ValueError(f"rgb: a flatten-pooling model takes {self.hparams.crop_size} px crops, got shape {tuple(rgb.shape)}")
-        coarsest = self.encoder(network_input(self.normalize(rgb), self.hparams.inputs, points, K_crop))[-1]
-        features = coarsest.flatten(1) if self.hparams.pooling == "flatten" else coarsest.mean(dim=(-1, -2))
+            raise ValueError(
+                f"rgb: a flatten-pooling model takes {self.hparams.crop_size} px crops, "
+                f"got shape {tuple(rgb.shape)}"
+            )
+        coarsest = self.encoder(
+            network_input(self.normalize(rgb), self.hparams.inputs, points, K_crop)
+        )[-1]
+        features = (
+            coarsest.flatten(1)
+            if self.hparams.pooling == "flatten"
+            else coarsest.mean(dim=(-1, -2))
+        )
         if self.hparams.num_classes:
             if class_index is None:
-                raise ValueError("class_index: this model has num_classes > 0 and needs the class of each crop")
-            features = torch.cat([features, F.one_hot(class_index, self.hparams.num_classes).to(features)], dim=-1)
+                raise ValueError(
+                    "class_index: this model has num_classes > 0 and needs the class of each crop"
+                )
+            features = torch.cat(
+                [features, F.one_hot(class_index, self.hparams.num_classes).to(features)], dim=-1
+            )
         return self.rotation_head(features), self.translation_head(features)
 
     def predict_pose(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``(R, t, R_network, site)``: camera-frame rotation (B, 3, 3) and translation (B, 3),
         the rotation the network predicts (allocentric or not) and the raw translation output."""
-        raw_rotation, site = self(batch["rgb"], batch.get("class_index"), batch.get("points"), batch.get("K_crop"))
+        raw_rotation, site = self(
+            batch["rgb"], batch.get("class_index"), batch.get("points"), batch.get("K_crop")
+        )
         R_network = self.rotation_head.to_matrix(raw_rotation)
-        t = site_to_translation(site, batch["K"], batch["box_center"], batch["box_size"], self.hparams.crop_size)
+        t = site_to_translation(
+            site, batch["K"], batch["box_center"], batch["box_size"], self.hparams.crop_size
+        )
         R = R_network
         if self.hparams.allocentric:
-            R = allocentric_to_egocentric(R_network, site_to_ray(site, batch["K"], batch["box_center"], batch["box_size"]))
+            R = allocentric_to_egocentric(
+                R_network, site_to_ray(site, batch["K"], batch["box_center"], batch["box_size"])
+            )
         return R, t, R_network, site
 
     def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
@@ -180,7 +206,9 @@ class DirectPose(pl.LightningModule):
 
     def _predict_and_errors(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
         R, t, _, _ = self.predict_pose(batch)
-        errors = symmetric_rotation_error(R, batch["R"], batch.get("symmetry_axis"), batch.get("symmetry_rotations"))
+        errors = symmetric_rotation_error(
+            R, batch["R"], batch.get("symmetry_axis"), batch.get("symmetry_rotations")
+        )
         return R, t, errors
 
     def pose_errors(self, batch: dict[str, Tensor], seed: int = 0) -> tuple[Tensor, Tensor]:

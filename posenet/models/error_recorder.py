@@ -48,10 +48,15 @@ class TestErrorRecorder(Callback):
         batch_idx: int,
         dataloader_idx: int = 0,
     ) -> None:
-        if not isinstance(outputs, dict) or "rotation_error" not in outputs or "gt_angle" not in outputs:
+        if (
+            not isinstance(outputs, dict)
+            or "rotation_error" not in outputs
+            or "gt_angle" not in outputs
+        ):
             raise ValueError(
                 f"outputs: {type(pl_module).__name__}.test_step must return a dict with "
-                f"'rotation_error' and 'gt_angle' for TestErrorRecorder, got {type(outputs).__name__}"
+                "'rotation_error' and 'gt_angle' for TestErrorRecorder, "
+                f"got {type(outputs).__name__}"
             )
         self._errors.append(outputs["rotation_error"].detach().reshape(-1))
         self._angles.append(outputs["gt_angle"].detach().reshape(-1))
@@ -65,4 +70,6 @@ class TestErrorRecorder(Callback):
             errors = pl_module.all_gather(errors).reshape(-1)
             angles = pl_module.all_gather(angles).reshape(-1)
         if trainer.is_global_zero:
-            save_test_errors(self.path, errors.double().cpu().numpy(), angles.double().cpu().numpy())
+            save_test_errors(
+                self.path, errors.double().cpu().numpy(), angles.double().cpu().numpy()
+            )

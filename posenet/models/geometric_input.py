@@ -58,7 +58,9 @@ def depth_input(points: Tensor, K_crop: Tensor) -> Tensor:
     if points.dim() != 4 or points.shape[1] != 3 or points.shape[-1] != points.shape[-2]:
         raise ValueError(f"points: expected shape (B, 3, L, L), got {tuple(points.shape)}")
     if K_crop.shape != (points.shape[0], 3, 3):
-        raise ValueError(f"K_crop: expected shape ({points.shape[0]}, 3, 3), got {tuple(K_crop.shape)}")
+        raise ValueError(
+            f"K_crop: expected shape ({points.shape[0]}, 3, 3), got {tuple(K_crop.shape)}"
+        )
     size = points.shape[-1]
     valid = points[:, 2] > 0  # (B, L, L)
     quarter = size // 4
@@ -78,7 +80,9 @@ def depth_input(points: Tensor, K_crop: Tensor) -> Tensor:
     return torch.cat([relative * keep, keep], dim=1)
 
 
-def network_input(image: Tensor, inputs: str, points: Tensor | None = None, K_crop: Tensor | None = None) -> Tensor:
+def network_input(
+    image: Tensor, inputs: str, points: Tensor | None = None, K_crop: Tensor | None = None
+) -> Tensor:
     """The network input of a model with ``inputs`` ("rgb" or "rgbd").
 
     Args:
@@ -95,6 +99,12 @@ def network_input(image: Tensor, inputs: str, points: Tensor | None = None, K_cr
     if inputs == "rgb":
         return image
     if points is None or K_crop is None:
-        raise ValueError("points, K_crop: a model with inputs='rgbd' needs the crop's depth points and intrinsics")
+        raise ValueError(
+            "points, K_crop: a model with inputs='rgbd' needs the crop's depth points and "
+            "intrinsics"
+        )
     depth = depth_input(points.to(image.dtype), K_crop)
-    return torch.cat([image, torch.nn.functional.interpolate(depth, size=image.shape[-2:], mode="nearest")], dim=1)
+    return torch.cat(
+        [image, torch.nn.functional.interpolate(depth, size=image.shape[-2:], mode="nearest")],
+        dim=1,
+    )

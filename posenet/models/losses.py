@@ -158,14 +158,17 @@ def rotation_loss(
         if points is None:
             raise ValueError("points: the point_matching loss needs model points, got None")
         return point_matching_loss(R_est, R_gt, points, axis, rotations)
-    raise ValueError(f"loss: unknown rotation loss {kind!r}; expected one of {list(ROTATION_LOSSES)}")
+    raise ValueError(
+        f"loss: unknown rotation loss {kind!r}; expected one of {list(ROTATION_LOSSES)}"
+    )
 
 
 def mask_loss(logits: Tensor, mask: Tensor) -> Tensor:
     """Binary cross-entropy of mask logits (B, H, W) against a boolean mask (B, H, W)."""
     if logits.shape != mask.shape:
         raise ValueError(
-            f"logits, mask: expected the same shape, got {tuple(logits.shape)} and {tuple(mask.shape)}"
+            "logits, mask: expected the same shape, "
+            f"got {tuple(logits.shape)} and {tuple(mask.shape)}"
         )
     return F.binary_cross_entropy_with_logits(logits, mask.to(logits.dtype))
 
@@ -185,9 +188,14 @@ def symmetric_coordinate_targets(coords: Tensor, transforms: Tensor) -> Tensor:
     """
     if coords.dim() != 4 or coords.shape[1] != 3:
         raise ValueError(f"coords: expected shape (B, 3, H, W), got {tuple(coords.shape)}")
-    if transforms.dim() != 4 or transforms.shape[-2:] != (4, 4) or transforms.shape[0] != coords.shape[0]:
+    if (
+        transforms.dim() != 4
+        or transforms.shape[-2:] != (4, 4)
+        or transforms.shape[0] != coords.shape[0]
+    ):
         raise ValueError(
-            f"transforms: expected shape ({coords.shape[0]}, M, 4, 4), got {tuple(transforms.shape)}"
+            f"transforms: expected shape ({coords.shape[0]}, M, 4, 4), "
+            f"got {tuple(transforms.shape)}"
         )
     transforms = transforms.to(coords)
     rotation = transforms[..., :3, :3]
@@ -214,8 +222,14 @@ def coordinate_loss_candidates(
         without labelled pixels have loss 0.
     """
     if kind not in COORDINATE_LOSSES:
-        raise ValueError(f"kind: unknown coordinate loss {kind!r}; expected one of {list(COORDINATE_LOSSES)}")
-    if targets.dim() != 5 or targets.shape[2] != 3 or mask.shape != (targets.shape[0], *targets.shape[-2:]):
+        raise ValueError(
+            f"kind: unknown coordinate loss {kind!r}; expected one of {list(COORDINATE_LOSSES)}"
+        )
+    if (
+        targets.dim() != 5
+        or targets.shape[2] != 3
+        or mask.shape != (targets.shape[0], *targets.shape[-2:])
+    ):
         raise ValueError(
             f"targets, mask: expected shapes (B, M, 3, H, W) and (B, H, W), "
             f"got {tuple(targets.shape)} and {tuple(mask.shape)}"
@@ -230,9 +244,14 @@ def coordinate_loss_candidates(
             )
         error = (prediction.unsqueeze(1) - targets).abs().mean(2)  # (B, M, H, W)
     else:
-        if prediction.dim() != 5 or prediction.shape[1] != 3 or prediction.shape[-2:] != targets.shape[-2:]:
+        if (
+            prediction.dim() != 5
+            or prediction.shape[1] != 3
+            or prediction.shape[-2:] != targets.shape[-2:]
+        ):
             raise ValueError(
-                f"prediction: expected bin logits of shape (B, 3, bins, H, W), got {tuple(prediction.shape)}"
+                "prediction: expected bin logits of shape (B, 3, bins, H, W), "
+                f"got {tuple(prediction.shape)}"
             )
         bins = prediction.shape[2]
         index = (targets * bins).floor().clamp(0, bins - 1).long()  # (B, M, 3, H, W)

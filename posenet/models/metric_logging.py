@@ -9,7 +9,9 @@ from posenet.metrics.pose_accuracy import PoseAccuracy
 __all__ = ["log_pose_accuracy"]
 
 
-def log_pose_accuracy(module: pl.LightningModule, stage: str, metric: PoseAccuracy) -> dict[str, float]:
+def log_pose_accuracy(
+    module: pl.LightningModule, stage: str, metric: PoseAccuracy
+) -> dict[str, float]:
     """Log every value of ``metric.compute()`` as ``<stage>/<name>`` and reset the metric.
 
     The metric synchronises its states across processes in ``compute``, so every rank logs the

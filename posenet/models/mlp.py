@@ -20,11 +20,16 @@ class MLP(nn.Sequential):
     """
 
     def __init__(
-        self, in_features: int, hidden: Sequence[int], out_features: int, negative_slope: float = 0.01
+        self,
+        in_features: int,
+        hidden: Sequence[int],
+        out_features: int,
+        negative_slope: float = 0.01,
     ) -> None:
         if in_features < 1 or out_features < 1:
             raise ValueError(
-                f"in_features, out_features: expected positive sizes, got {in_features} and {out_features}"
+                "in_features, out_features: expected positive sizes, "
+                f"got {in_features} and {out_features}"
             )
         layers: list[nn.Module] = []
         width = int(in_features)

@@ -27,5 +27,7 @@ class Nocs(DenseCorrespondence):
 
     frame = "nocs"
 
-    def __init__(self, num_classes: int = 6, coordinates: str = "bins", bins: int = 32, **kwargs) -> None:
+    def __init__(
+        self, num_classes: int = 6, coordinates: str = "bins", bins: int = 32, **kwargs
+    ) -> None:
         super().__init__(num_classes=num_classes, coordinates=coordinates, bins=bins, **kwargs)

@@ -52,11 +52,17 @@ def build_optimizer(
     # The fused kernel updates every tensor in one pass; torch's default on the CPU is a Python
     # loop over tensors, which costs more than the update itself for small models (measured:
     # the rotation auto-encoder's step 4.0 -> 3.5 ms).
-    fused = fused and all(p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in parameters)
+    fused = fused and all(
+        p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in parameters
+    )
     if name == "adam":
-        optimizer = torch.optim.Adam(parameters, lr=lr, weight_decay=weight_decay, fused=fused or None)
+        optimizer = torch.optim.Adam(
+            parameters, lr=lr, weight_decay=weight_decay, fused=fused or None
+        )
     elif name == "adamw":
-        optimizer = torch.optim.AdamW(parameters, lr=lr, weight_decay=weight_decay, fused=fused or None)
+        optimizer = torch.optim.AdamW(
+            parameters, lr=lr, weight_decay=weight_decay, fused=fused or None
+        )
     else:
         raise ValueError(f"optimizer: unknown name {name!r}; expected one of {list(OPTIMIZERS)}")
     optimizer.register_load_state_dict_pre_hook(_keep_kernel_choice)
@@ -67,7 +73,10 @@ def _keep_kernel_choice(optimizer: torch.optim.Optimizer, state_dict: dict) -> d
     # A state dict carries its param groups' kernel flags: loading one saved by a differently
     # built optimizer (a checkpoint from before fusing, or another precision) would switch this
     # one's kernel, and a fused optimizer that is no longer fused fails under GradScaler.
-    state_dict = {**state_dict, "param_groups": [dict(group) for group in state_dict["param_groups"]]}
+    state_dict = {
+        **state_dict,
+        "param_groups": [dict(group) for group in state_dict["param_groups"]],
+    }
     for group in state_dict["param_groups"]:
         for key in ("fused", "foreach"):
             group[key] = optimizer.defaults.get(key)
@@ -93,7 +102,9 @@ def build_scheduler(
     if total_steps < 1:
         raise ValueError(f"total_steps: expected >= 1, got {total_steps}")
     if not 0 <= warmup_steps < total_steps:
-        raise ValueError(f"warmup_steps: expected 0 <= warmup_steps < {total_steps}, got {warmup_steps}")
+        raise ValueError(
+            f"warmup_steps: expected 0 <= warmup_steps < {total_steps}, got {warmup_steps}"
+        )
 
     def factor(step: int) -> float:
         if step < warmup_steps:
@@ -125,11 +136,15 @@ def optimization_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
     options = dict(options or {})
     unknown = sorted(set(options) - set(DEFAULT_OPTIMIZATION))
     if unknown:
-        raise ValueError(f"optimization: unknown keys {unknown}; expected some of {list(DEFAULT_OPTIMIZATION)}")
+        raise ValueError(
+            f"optimization: unknown keys {unknown}; expected some of {list(DEFAULT_OPTIMIZATION)}"
+        )
     return {**DEFAULT_OPTIMIZATION, **options}
 
 
-def configure_optimization(module: pl.LightningModule, options: Mapping[str, Any] | None = None) -> dict:
+def configure_optimization(
+    module: pl.LightningModule, options: Mapping[str, Any] | None = None
+) -> dict:
     """What ``LightningModule.configure_optimizers`` returns: the optimiser over the module's
     parameters and its per-step schedule, as long as the trainer's run.
 
@@ -145,6 +160,8 @@ def configure_optimization(module: pl.LightningModule, options: Mapping[str, Any
     # fp16 mixed precision steps through GradScaler, which cannot clip a fused optimizer's
     # gradients; bf16 and full precision have no scaler.
     fused = not str(trainer.precision).startswith("16")
-    optim = build_optimizer(module.parameters(), o["optimizer"], float(o["lr"]), float(o["weight_decay"]), fused)
+    optim = build_optimizer(
+        module.parameters(), o["optimizer"], float(o["lr"]), float(o["weight_decay"]), fused
+    )
     schedule = build_scheduler(optim, o["scheduler"], total_steps, int(o["warmup_steps"]))
     return {"optimizer": optim, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}

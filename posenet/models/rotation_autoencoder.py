@@ -36,7 +36,8 @@ class RotationAutoencoder(pl.LightningModule):
             "geodesic" (the angle, stable form).
         hidden: widths of the MLP's hidden layers (128, 128, 128 in the reference test).
         negative_slope: slope of the LeakyReLU activations.
-        optimization: optimiser and schedule (:func:`posenet.models.optimization.optimization_options`).
+        optimization: optimiser and schedule
+            (:func:`posenet.models.optimization.optimization_options`).
 
     Batches are dicts with ``R`` of shape (B, 3, 3). ``test_step`` returns the per-sample
     rotation error and ground-truth angle (radians) for

@@ -47,7 +47,9 @@ class DepthSensorModel:
         if int(self.edge_width) < 0:
             raise ValueError(f"edge_width: expected >= 0 pixels, got {self.edge_width}")
         if not 0 <= float(self.edge_dropout) <= 1:
-            raise ValueError(f"edge_dropout: expected a probability in [0, 1], got {self.edge_dropout}")
+            raise ValueError(
+                f"edge_dropout: expected a probability in [0, 1], got {self.edge_dropout}"
+            )
 
     def sigma(self, depth: np.ndarray) -> np.ndarray:
         """Axial noise standard deviation (...) for depths (...), metres."""
@@ -84,6 +86,8 @@ class DepthSensorModel:
         noise = rng.standard_normal(depth.shape, dtype=np.float32) * self.sigma(depth)
         noisy = np.where(valid, np.maximum(depth + noise, np.float32(1e-4)), np.float32(0))
         if self.edge_dropout > 0 and self.edge_width > 0:
-            drop = self.edges(depth) & (rng.random(depth.shape, dtype=np.float32) < self.edge_dropout)
+            drop = self.edges(depth) & (
+                rng.random(depth.shape, dtype=np.float32) < self.edge_dropout
+            )
             noisy[drop] = 0
         return noisy.astype(np.float32)

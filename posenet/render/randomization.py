@@ -107,21 +107,28 @@ class RandomizationConfig:
         self.light_elevation_deg = _range(self.light_elevation_deg, "light_elevation_deg", 0, 90)
         self.light_distance = _range(self.light_distance, "light_distance", 1e-3)
         if not 0 <= float(self.light_color_jitter) <= 1:
-            raise ValueError(f"light_color_jitter: expected a value in [0, 1], got {self.light_color_jitter}")
+            raise ValueError(
+                f"light_color_jitter: expected a value in [0, 1], got {self.light_color_jitter}"
+            )
         self.spot_outer_cone_deg = _range(self.spot_outer_cone_deg, "spot_outer_cone_deg", 1, 89)
         self.ambient = _range(self.ambient, "ambient", 0, 1)
         self.metallic = _range(self.metallic, "metallic", 0, 1)
         self.roughness = _range(self.roughness, "roughness", 0, 1)
         if not 0 <= float(self.texture_probability) <= 1:
-            raise ValueError(f"texture_probability: expected a value in [0, 1], got {self.texture_probability}")
+            raise ValueError(
+                f"texture_probability: expected a value in [0, 1], got {self.texture_probability}"
+            )
         self.texture_kinds = _kinds(self.texture_kinds, TEXTURE_KINDS, "texture_kinds")
         self.texture_period = _range(self.texture_period, "texture_period", 1e-4)
         self.table_texture_period = _range(self.table_texture_period, "table_texture_period", 1e-4)
         self.background_kinds = _kinds(self.background_kinds, BACKGROUND_KINDS, "background_kinds")
 
 
-def random_color(rng: np.random.Generator, saturation: tuple[float, float] = (0.2, 0.9),
-                 value: tuple[float, float] = (0.25, 1.0)) -> np.ndarray:
+def random_color(
+    rng: np.random.Generator,
+    saturation: tuple[float, float] = (0.2, 0.9),
+    value: tuple[float, float] = (0.25, 1.0),
+) -> np.ndarray:
     """An RGB colour in [0, 1]^3 drawn uniformly in hue and in the given saturation/value ranges."""
     h = rng.uniform(0.0, 1.0)
     s = rng.uniform(*saturation)
@@ -151,7 +158,9 @@ def procedural_texture(kind: str, rng: np.random.Generator, size: int = 128) -> 
         (size, size, 3) uint8 RGB image.
     """
     if kind not in TEXTURE_KINDS:
-        raise ValueError(f"kind: unknown texture kind {kind!r}; expected one of {list(TEXTURE_KINDS)}")
+        raise ValueError(
+            f"kind: unknown texture kind {kind!r}; expected one of {list(TEXTURE_KINDS)}"
+        )
     if size < 8:
         raise ValueError(f"size: expected at least 8 pixels, got {size}")
     coords = np.arange(size, dtype=np.float64) / size
@@ -178,8 +187,11 @@ def procedural_texture(kind: str, rng: np.random.Generator, size: int = 128) -> 
         if rng.uniform() < 0.5:
             c = random_color(rng)
             lower = weight < 0.5
-            img = np.where(lower[..., None], a + (c - a) * (2 * weight)[..., None],
-                           c + (b - c) * (2 * weight - 1)[..., None])
+            img = np.where(
+                lower[..., None],
+                a + (c - a) * (2 * weight)[..., None],
+                c + (b - c) * (2 * weight - 1)[..., None],
+            )
             return _to_uint8(img)
     return _to_uint8(a + (b - a) * weight[..., None])
 
@@ -197,13 +209,17 @@ def texture_bank(kind: str) -> tuple[np.ndarray, ...]:
     """
     if kind not in _BANKS:
         if kind not in TEXTURE_KINDS:
-            raise ValueError(f"kind: unknown texture kind {kind!r}; expected one of {list(TEXTURE_KINDS)}")
+            raise ValueError(
+                f"kind: unknown texture kind {kind!r}; expected one of {list(TEXTURE_KINDS)}"
+            )
         rng = np.random.default_rng([0x7E47, TEXTURE_KINDS.index(kind)])
         _BANKS[kind] = tuple(procedural_texture(kind, rng) for _ in range(TEXTURE_BANK_SIZE))
     return _BANKS[kind]
 
 
-def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple[int, int]) -> np.ndarray:
+def procedural_background(
+    kind: str, rng: np.random.Generator, image_size: tuple[int, int]
+) -> np.ndarray:
     """A synthetic background image.
 
     Args:
@@ -216,7 +232,9 @@ def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple
         (H, W, 3) uint8 RGB image.
     """
     if kind not in BACKGROUND_KINDS:
-        raise ValueError(f"kind: unknown background kind {kind!r}; expected one of {list(BACKGROUND_KINDS)}")
+        raise ValueError(
+            f"kind: unknown background kind {kind!r}; expected one of {list(BACKGROUND_KINDS)}"
+        )
     H, W = (int(v) for v in image_size)
     if kind == "gradient":
         # A linear ramp is exact under bilinear resizing: compute it on a coarse grid.
@@ -233,9 +251,16 @@ def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple
         h, w = max(2, H // 4), max(2, W // 4)
         cells = int(rng.integers(3, 12))
         coarse = _to_uint8(rng.uniform(0, 1, size=(cells, max(2, cells * W // max(H, 1)), 3)))
-        fine = _to_uint8(rng.uniform(0.4, 0.6, size=(cells * 6, max(2, cells * 6 * W // max(H, 1)), 3)))
-        small = cv2.addWeighted(cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC), 1.0,
-                                cv2.resize(fine, (w, h), interpolation=cv2.INTER_LINEAR), 0.5, -0.5 * 127.5)
+        fine = _to_uint8(
+            rng.uniform(0.4, 0.6, size=(cells * 6, max(2, cells * 6 * W // max(H, 1)), 3))
+        )
+        small = cv2.addWeighted(
+            cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC),
+            1.0,
+            cv2.resize(fine, (w, h), interpolation=cv2.INTER_LINEAR),
+            0.5,
+            -0.5 * 127.5,
+        )
         return cv2.resize(small, (W, H), interpolation=cv2.INTER_LINEAR)
     img = np.empty((H, W, 3), dtype=np.uint8)
     img[:] = _to_uint8(random_color(rng))
@@ -251,7 +276,14 @@ def procedural_background(kind: str, rng: np.random.Generator, image_size: tuple
             cv2.rectangle(img, (cx, cy), (cx + w, cy + h), color, -1)
         else:
             ex, ey = int(rng.integers(0, W)), int(rng.integers(0, H))
-            cv2.line(img, (cx, cy), (ex, ey), color, max(1, int(rng.uniform(0.003, 0.02) * scale)), cv2.LINE_AA)
+            cv2.line(
+                img,
+                (cx, cy),
+                (ex, ey),
+                color,
+                max(1, int(rng.uniform(0.003, 0.02) * scale)),
+                cv2.LINE_AA,
+            )
     return img
 
 
@@ -297,18 +329,23 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _hemisphere_direction(rng: np.random.Generator, up: np.ndarray, elevation_deg: tuple[float, float]) -> np.ndarray:
+def _hemisphere_direction(
+    rng: np.random.Generator, up: np.ndarray, elevation_deg: tuple[float, float]
+) -> np.ndarray:
     up = _unit(np.asarray(up, dtype=np.float64))
     helper = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     e1 = _unit(np.cross(up, helper))
     e2 = np.cross(up, e1)
     azimuth = rng.uniform(0, 2 * np.pi)
     elevation = np.deg2rad(rng.uniform(*elevation_deg))
-    return np.cos(elevation) * (np.cos(azimuth) * e1 + np.sin(azimuth) * e2) + np.sin(elevation) * up
+    return (
+        np.cos(elevation) * (np.cos(azimuth) * e1 + np.sin(azimuth) * e2) + np.sin(elevation) * up
+    )
 
 
-def sample_lights(config: RandomizationConfig, rng: np.random.Generator, target: np.ndarray,
-                  up: np.ndarray) -> list[Light]:
+def sample_lights(
+    config: RandomizationConfig, rng: np.random.Generator, target: np.ndarray, up: np.ndarray
+) -> list[Light]:
     """Lights above the scene.
 
     Args:
@@ -340,13 +377,22 @@ def sample_lights(config: RandomizationConfig, rng: np.random.Generator, target:
         outer = np.deg2rad(rng.uniform(*config.spot_outer_cone_deg))
         aim = target + rng.normal(0, 0.05, size=3)
         lights.append(
-            Light(kind, color=color, intensity=intensity, position=position, direction=aim - position,
-                  inner_cone=outer * rng.uniform(0.2, 0.9), outer_cone=outer)
+            Light(
+                kind,
+                color=color,
+                intensity=intensity,
+                position=position,
+                direction=aim - position,
+                inner_cone=outer * rng.uniform(0.2, 0.9),
+                outer_cone=outer,
+            )
         )
     return lights
 
 
-def sample_material(config: RandomizationConfig, rng: np.random.Generator, table: bool = False) -> SurfaceMaterial:
+def sample_material(
+    config: RandomizationConfig, rng: np.random.Generator, table: bool = False
+) -> SurfaceMaterial:
     """A random colour, metallic and roughness factor, and with some probability a texture.
 
     Args:
@@ -372,5 +418,11 @@ def sample_material(config: RandomizationConfig, rng: np.random.Generator, table
         angle = rng.uniform(0, 2 * np.pi)
         # A light tint multiplies the pattern, so a bank of patterns gives many looks.
         color = random_color(rng, saturation=(0.0, 0.4), value=(0.7, 1.0))
-    return SurfaceMaterial(base_color=tuple(float(c) for c in color), metallic=metallic, roughness=roughness,
-                           texture=texture, texture_scale=float(scale), texture_angle=float(angle))
+    return SurfaceMaterial(
+        base_color=tuple(float(c) for c in color),
+        metallic=metallic,
+        roughness=roughness,
+        texture=texture,
+        texture_scale=float(scale),
+        texture_angle=float(angle),
+    )

@@ -86,7 +86,9 @@ def _edges(labels: LabelRender) -> np.ndarray:
         b = [slice(None), slice(None)]
         a[axis], b[axis] = slice(0, -1), slice(1, None)
         a, b = tuple(a), tuple(b)
-        jump = (ids[a] != ids[b]) | (np.abs(depth[a] - depth[b]) > 0.01 * np.maximum(depth[a], depth[b]))
+        jump = (ids[a] != ids[b]) | (
+            np.abs(depth[a] - depth[b]) > 0.01 * np.maximum(depth[a], depth[b])
+        )
         edges[a] |= jump
     return edges
 
@@ -124,7 +126,13 @@ class _Readback(Renderer):
         camera = scene.get_pose(scene.main_camera_node)[:3, 3]
         shown = [node for node in scene.mesh_nodes if node.mesh.is_visible]
         # Opaque far to near, then transparent far to near, as pyrender does.
-        return sorted(shown, key=lambda n: (n.mesh.is_transparent, -np.linalg.norm(scene.get_pose(n)[:3, 3] - camera)))
+        return sorted(
+            shown,
+            key=lambda n: (
+                n.mesh.is_transparent,
+                -np.linalg.norm(scene.get_pose(n)[:3, 3] - camera),
+            ),
+        )
 
     def _single_sample(self, flags) -> bool:
         return bool(flags & RenderFlags.SEG) or not self.multisample_lit
@@ -140,18 +148,24 @@ class _Readback(Renderer):
         if not self._single_sample(flags):
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb_ms)
             GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, self._main_fb)
-            GL.glBlitFramebuffer(0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR)
+            GL.glBlitFramebuffer(
+                0, 0, width, height, 0, 0, width, height, GL.GL_COLOR_BUFFER_BIT, GL.GL_LINEAR
+            )
         GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
         channels, fmt = (4, GL.GL_RGBA) if flags & RenderFlags.RGBA else (3, GL.GL_RGB)
-        color = np.frombuffer(GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE), dtype=np.uint8)
+        color = np.frombuffer(
+            GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE), dtype=np.uint8
+        )
         # OpenGL's rows run bottom-up. cv2.flip makes a contiguous top-down copy in one pass; a
         # [::-1] view would make every later copy of a channel take numpy's slow strided path
         # (2 ms for the RGB of a 640x480 RGBA image).
         color = cv2.flip(color.reshape(height, width, channels), 0)
         if not label_pass:
             return color, None
-        window = np.frombuffer(GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT),
-                               dtype=np.float32).reshape(height, width)
+        window = np.frombuffer(
+            GL.glReadPixels(0, 0, width, height, GL.GL_DEPTH_COMPONENT, GL.GL_FLOAT),
+            dtype=np.float32,
+        ).reshape(height, width)
         window = cv2.flip(window, 0)
         camera = scene.main_camera_node.camera
         near, far = np.float32(camera.znear), np.float32(camera.zfar)
@@ -180,8 +194,9 @@ class _MeshBuffers:
     faces: np.ndarray  # (F, 3) uint32
 
 
-def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 30.0
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def crease_normals(
+    vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 30.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vertex normals that are smooth across gentle bends and sharp across creases.
 
     Each face corner gets the area-weighted mean normal of the faces around its vertex whose
@@ -212,18 +227,30 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 
     group = np.repeat(np.arange(len(starts)), sizes)
     valence = sizes[group]
     first = np.repeat(np.arange(len(order)), valence)
-    second = np.repeat(starts[group], valence) + np.arange(len(first)) - np.repeat(np.cumsum(valence) - valence, valence)
+    second = (
+        np.repeat(starts[group], valence)
+        + np.arange(len(first))
+        - np.repeat(np.cumsum(valence) - valence, valence)
+    )
     face_a, face_b = corner_face[order[first]], corner_face[order[second]]
     keep = np.einsum("ij,ij->i", unit[face_a], unit[face_b]) > np.cos(np.radians(crease_deg))
-    sums = np.stack([np.bincount(first[keep], weights=weighted[face_b[keep], c], minlength=len(order))
-                     for c in range(3)], axis=1)
+    sums = np.stack(
+        [
+            np.bincount(first[keep], weights=weighted[face_b[keep], c], minlength=len(order))
+            for c in range(3)
+        ],
+        axis=1,
+    )
     normals = np.empty_like(sums)
     normals[order] = sums / np.maximum(np.linalg.norm(sums, axis=1), 1e-300)[:, None]
     # Merge the corners of a vertex whose normals agree (to 1e-5).
     quantised = np.round(normals * 1e5).astype(np.int64)
     merged = np.lexsort((quantised[:, 2], quantised[:, 1], quantised[:, 0], corner_vertex))
-    new = np.r_[True, (corner_vertex[merged][1:] != corner_vertex[merged][:-1])
-                | np.any(quantised[merged][1:] != quantised[merged][:-1], axis=1)]
+    new = np.r_[
+        True,
+        (corner_vertex[merged][1:] != corner_vertex[merged][:-1])
+        | np.any(quantised[merged][1:] != quantised[merged][:-1], axis=1),
+    ]
     index = np.empty(len(merged), dtype=np.int64)
     index[merged] = np.cumsum(new) - 1
     kept = merged[new]
@@ -232,7 +259,11 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, crease_deg: float = 
 
 def _mesh_buffers(model_mesh) -> _MeshBuffers:
     positions, normals, faces = crease_normals(model_mesh.vertices, model_mesh.faces)
-    positions, normals, faces = positions.astype(np.float32), normals.astype(np.float32), faces.astype(np.uint32)
+    positions, normals, faces = (
+        positions.astype(np.float32),
+        normals.astype(np.float32),
+        faces.astype(np.uint32),
+    )
     if not model_mesh.is_volume:
         # Open or inconsistently wound meshes are seen from both sides. pyrender always culls
         # back faces in its label pass, so both sides are drawn as explicit triangles with their
@@ -244,7 +275,9 @@ def _mesh_buffers(model_mesh) -> _MeshBuffers:
     return _MeshBuffers(positions, normals, faces)
 
 
-def _pyrender_material(material: SurfaceMaterial, texture_scale: float = 1.0) -> pyrender.MetallicRoughnessMaterial:
+def _pyrender_material(
+    material: SurfaceMaterial, texture_scale: float = 1.0
+) -> pyrender.MetallicRoughnessMaterial:
     """pyrender's material for a surface; ``texture_scale`` multiplies the texture frequency
     (the table's grid is a unit square scaled by its node)."""
     texture = None
@@ -263,7 +296,11 @@ def _pyrender_material(material: SurfaceMaterial, texture_scale: float = 1.0) ->
             ),
         )
         frequency = material.texture_scale * texture_scale
-        transform = [frequency * np.cos(material.texture_angle), frequency * np.sin(material.texture_angle), 0.0]
+        transform = [
+            frequency * np.cos(material.texture_angle),
+            frequency * np.sin(material.texture_angle),
+            0.0,
+        ]
     return pyrender.MetallicRoughnessMaterial(
         baseColorFactor=[*map(float, material.base_color), 1.0],
         metallicFactor=float(material.metallic),
@@ -276,9 +313,17 @@ def _pyrender_material(material: SurfaceMaterial, texture_scale: float = 1.0) ->
     )
 
 
-def _mesh(buffers: _MeshBuffers, texcoords: np.ndarray, material: pyrender.Material) -> pyrender.Mesh:
-    primitive = pyrender.Primitive(positions=buffers.positions, normals=buffers.normals, texcoord_0=texcoords,
-                                   indices=buffers.faces, material=material, mode=GLTF.TRIANGLES)
+def _mesh(
+    buffers: _MeshBuffers, texcoords: np.ndarray, material: pyrender.Material
+) -> pyrender.Mesh:
+    primitive = pyrender.Primitive(
+        positions=buffers.positions,
+        normals=buffers.normals,
+        texcoord_0=texcoords,
+        indices=buffers.faces,
+        material=material,
+        mode=GLTF.TRIANGLES,
+    )
     return pyrender.Mesh([primitive])
 
 
@@ -349,7 +394,9 @@ class SceneRenderer:
 
     def _reset_scene(self) -> None:
         self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0))
-        self._camera = pyrender.IntrinsicsCamera(fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=self.znear, zfar=self.zfar)
+        self._camera = pyrender.IntrinsicsCamera(
+            fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=self.znear, zfar=self.zfar
+        )
         self._scene.add(self._camera, pose=_OPENGL_FROM_OPENCV)
         # (id(model), occurrence in the image) -> (model, node); least recently used first.
         self._cached: OrderedDict[tuple[int, int], tuple[object, pyrender.Node]] = OrderedDict()
@@ -366,7 +413,9 @@ class SceneRenderer:
             # state of its own), and it compiles posenet's shaders, which read pyrender's
             # uniforms (shaders/mesh.vert says why they differ).
             self._offscreen._renderer.__class__ = _Readback
-            self._offscreen._renderer._program_cache = ShaderProgramCache(shader_dir=str(_SHADER_DIR))
+            self._offscreen._renderer._program_cache = ShaderProgramCache(
+                shader_dir=str(_SHADER_DIR)
+            )
         elif (self._offscreen.viewport_width, self._offscreen.viewport_height) != (width, height):
             self._offscreen.viewport_width = width
             self._offscreen.viewport_height = height
@@ -421,7 +470,9 @@ class SceneRenderer:
             if self._table is None:
                 self._table = pr_scene.add(self._table_mesh())
             half = scene.table.half_size
-            self._table.mesh.primitives[0].material = _pyrender_material(scene.table.material, texture_scale=half)
+            self._table.mesh.primitives[0].material = _pyrender_material(
+                scene.table.material, texture_scale=half
+            )
             self._table.mesh.is_visible = True
             pr_scene.set_pose(self._table, scene.table.pose @ np.diag([half, 1.0, half, 1.0]))
             table.append(self._table)
@@ -440,15 +491,22 @@ class SceneRenderer:
                     innerConeAngle=light.inner_cone,
                     outerConeAngle=light.outer_cone,
                 )
-            self._transient.append(pr_scene.add(pr_light, pose=_light_pose(light.position, light.direction)))
+            self._transient.append(
+                pr_scene.add(pr_light, pose=_light_pose(light.position, light.direction))
+            )
         pr_scene.ambient_light = np.asarray(scene.ambient, dtype=float)
         if self._offscreen is not None:
             self._offscreen._renderer.scene_changed = True
         K = scene.K
         self._camera.fx, self._camera.fy = K[0, 0], K[1, 1]
         self._built_for = scene
-        self._built = _BuiltScene(scene=pr_scene, labelled=labelled, distractors=distractors, table=table,
-                                  camera=self._camera)
+        self._built = _BuiltScene(
+            scene=pr_scene,
+            labelled=labelled,
+            distractors=distractors,
+            table=table,
+            camera=self._camera,
+        )
         return self._built
 
     @staticmethod
@@ -464,9 +522,13 @@ class SceneRenderer:
         v00 = (j * (n + 1) + i).ravel()
         v01, v10, v11 = v00 + 1, v00 + n + 1, v00 + n + 2
         # Counter-clockwise seen from +y, so the top is the front face.
-        faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)]).astype(np.uint32)
+        faces = np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)]).astype(
+            np.uint32
+        )
         # The table's texture lies in its x-z plane.
-        return _mesh(_MeshBuffers(positions, normals, faces), positions[:, [0, 2]].copy(), _HIDDEN_MATERIAL)
+        return _mesh(
+            _MeshBuffers(positions, normals, faces), positions[:, [0, 2]].copy(), _HIDDEN_MATERIAL
+        )
 
     # ------------------------------------------------------------------ passes
     def render_labels(self, scene: SceneDescription) -> LabelRender:
@@ -493,7 +555,9 @@ class SceneRenderer:
         seg_map.update({node: (0, 0, 0) for node in built.table})
         offscreen = self._viewport(W, H)
         camera.cx, camera.cy = scene.K[0, 2] + 0.5, scene.K[1, 2] + 0.5
-        color, depth = offscreen.render(pr_scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map)
+        color, depth = offscreen.render(
+            pr_scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map
+        )
         instance_map = np.ascontiguousarray(color[..., 0])
         distractor = color[..., 1] > 0
         depth = np.ascontiguousarray(depth, dtype=np.float32)
@@ -513,14 +577,17 @@ class SceneRenderer:
             offscreen = self._viewport(x1 - x0 + 1, y1 - y0 + 1)
             camera.cx, camera.cy = scene.K[0, 2] - x0 + 0.5, scene.K[1, 2] - y0 + 0.5
             alone, _ = offscreen.render(
-                pr_scene, flags=pyrender.RenderFlags.SEG, seg_node_map={labelled[obj.instance_id]: (255, 0, 0)}
+                pr_scene,
+                flags=pyrender.RenderFlags.SEG,
+                seg_node_map={labelled[obj.instance_id]: (255, 0, 0)},
             )
             amodal[k][crop] = alone[..., 0] > 0
         camera.cx, camera.cy = scene.K[0, 2] + 0.5, scene.K[1, 2] + 0.5
         return LabelRender(instance_map=instance_map, depth=depth, amodal=amodal)
 
-    def render_rgb(self, scene: SceneDescription, antialiasing: str = "msaa",
-                   labels: LabelRender | None = None) -> np.ndarray:
+    def render_rgb(
+        self, scene: SceneDescription, antialiasing: str = "msaa", labels: LabelRender | None = None
+    ) -> np.ndarray:
         """Lit, antialiased pass composited over the scene's background.
 
         Args:
@@ -535,7 +602,9 @@ class SceneRenderer:
             (H, W, 3) uint8 RGB image.
         """
         if antialiasing not in ANTIALIASING:
-            raise ValueError(f"antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}")
+            raise ValueError(
+                f"antialiasing: expected one of {list(ANTIALIASING)}, got {antialiasing!r}"
+            )
         H, W = scene.image_size
         if antialiasing == "edges" and labels is None:
             labels = self.render_labels(scene)

@@ -27,7 +27,6 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-
 import cv2
 import numpy as np
 import trimesh
@@ -50,7 +49,9 @@ _PLACEMENT_TRIES = 50
 _DISTRACTOR_SHAPES = ("box", "cylinder", "sphere", "capsule", "cone")
 
 
-def _pair(value, name: str, low: float = -np.inf, high: float = np.inf, integer: bool = False) -> tuple:
+def _pair(
+    value, name: str, low: float = -np.inf, high: float = np.inf, integer: bool = False
+) -> tuple:
     try:
         a, b = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -106,11 +107,15 @@ class SceneSamplerConfig:
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
-            raise ValueError(f"layout: unknown layout {self.layout!r}; expected one of {list(LAYOUTS)}")
+            raise ValueError(
+                f"layout: unknown layout {self.layout!r}; expected one of {list(LAYOUTS)}"
+            )
         self.num_objects = _pair(self.num_objects, "num_objects", 1, 255, integer=True)
         self.num_distractors = _pair(self.num_distractors, "num_distractors", 0, integer=True)
         self.camera_distance = _pair(self.camera_distance, "camera_distance", 1e-3)
-        self.camera_elevation_deg = _pair(self.camera_elevation_deg, "camera_elevation_deg", 1.0, 85.0)
+        self.camera_elevation_deg = _pair(
+            self.camera_elevation_deg, "camera_elevation_deg", 1.0, 85.0
+        )
         self.table_half_size = _pair(self.table_half_size, "table_half_size", 1e-3)
         self.object_depth = _pair(self.object_depth, "object_depth", 1e-3)
         self.distractor_size = _pair(self.distractor_size, "distractor_size", 1e-4)
@@ -145,7 +150,9 @@ def distractor_model(rng: np.random.Generator, size: tuple[float, float]) -> Obj
         mesh = trimesh.creation.icosphere(subdivisions=2, radius=largest / 2)
     elif shape == "capsule":
         radius = min(dims[0], dims[1]) / 2
-        mesh = trimesh.creation.capsule(height=max(dims[1] - 2 * radius, 1e-3), radius=radius, count=[12, 12])
+        mesh = trimesh.creation.capsule(
+            height=max(dims[1] - 2 * radius, 1e-3), radius=radius, count=[12, 12]
+        )
     else:
         mesh = trimesh.creation.cone(radius=dims[0] / 2, height=dims[1], sections=24)
     if shape in ("cylinder", "capsule", "cone"):
@@ -165,7 +172,14 @@ def _footprint(model: ObjectModel, yaw: float, x: float, z: float) -> tuple:
     c, s = math.cos(yaw), math.sin(yaw)
     # (x, z) -> Ry(yaw) applied to (x, 0, z): x' = c x + s z, z' = -s x + c z.
     cx, cz = float(center[0]), float(center[2])
-    return (x + c * cx + s * cz, z - s * cx + c * cz, float(extents[0]) / 2, float(extents[2]) / 2, c, s)
+    return (
+        x + c * cx + s * cz,
+        z - s * cx + c * cz,
+        float(extents[0]) / 2,
+        float(extents[2]) / 2,
+        c,
+        s,
+    )
 
 
 def _rectangles_overlap(a: tuple, b: tuple, gap: float) -> bool:
@@ -182,7 +196,9 @@ def _rectangles_overlap(a: tuple, b: tuple, gap: float) -> bool:
     return True
 
 
-def _inside_image(point: np.ndarray, K: np.ndarray, image_size: tuple[int, int], margin: float) -> bool:
+def _inside_image(
+    point: np.ndarray, K: np.ndarray, image_size: tuple[int, int], margin: float
+) -> bool:
     if point[2] <= 0.05:
         return False
     u, v, _ = K @ (point / point[2])
@@ -210,7 +226,9 @@ class _VisibilityEstimate:
     canvas about 160 pixels wide. Hulls cover at least the silhouettes, so the estimate errs on
     the side of occlusion; the exact rule is applied after the label render."""
 
-    def __init__(self, K: np.ndarray, image_size: tuple[int, int], config: SceneSamplerConfig) -> None:
+    def __init__(
+        self, K: np.ndarray, image_size: tuple[int, int], config: SceneSamplerConfig
+    ) -> None:
         H, W = image_size
         self.scale = min(1.0, 160.0 / max(H, W))
         self.shape = (max(1, math.ceil(H * self.scale)), max(1, math.ceil(W * self.scale)))
@@ -254,7 +272,11 @@ def _tabletop(models, config, K, image_size, rng):
     distance = rng.uniform(*config.camera_distance)
     target = np.array([rng.uniform(-0.05, 0.05), rng.uniform(0.0, 0.08), rng.uniform(-0.05, 0.05)])
     camera = target + distance * np.array(
-        [np.cos(elevation) * np.sin(azimuth), np.sin(elevation), np.cos(elevation) * np.cos(azimuth)]
+        [
+            np.cos(elevation) * np.sin(azimuth),
+            np.sin(elevation),
+            np.cos(elevation) * np.cos(azimuth),
+        ]
     )
     R_wc, t_wc = _look_at(camera, target, np.deg2rad(rng.uniform(-1, 1) * config.camera_roll_deg))
     visibility = _VisibilityEstimate(K, image_size, config)
@@ -267,14 +289,18 @@ def _tabletop(models, config, K, image_size, rng):
             x = target[0] + radius * math.cos(angle)
             z = target[2] + radius * math.sin(angle)
             footprint = _footprint(model, yaw, x, z)
-            if any(_rectangles_overlap(footprint, other, config.object_gap) for other in footprints):
+            if any(
+                _rectangles_overlap(footprint, other, config.object_gap) for other in footprints
+            ):
                 continue
             R_ow = _yaw(yaw)
             bottom = model.center[1] - model.extents[1] / 2
             t_ow = np.array([x, -bottom, z])
             R = R_wc @ R_ow
             t = R_wc @ t_ow + t_wc
-            if labelled and not _inside_image(R @ model.center + t, K, image_size, config.image_margin):
+            if labelled and not _inside_image(
+                R @ model.center + t, K, image_size, config.image_margin
+            ):
                 continue
             if not visibility.accepts(model, R, t, labelled):
                 continue
@@ -350,7 +376,9 @@ def sample_scene(
         chosen = rng.choice(len(models), size=count, replace=len(models) < count)
         candidates = [(models[int(i)], True) for i in chosen]
         n_distractors = int(rng.integers(config.num_distractors[0], config.num_distractors[1] + 1))
-        candidates += [(distractor_model(rng, config.distractor_size), False) for _ in range(n_distractors)]
+        candidates += [
+            (distractor_model(rng, config.distractor_size), False) for _ in range(n_distractors)
+        ]
         attempt = layout(candidates, config, K, image_size, rng)
         placed_labelled = sum(labelled for _, labelled, _, _ in attempt[0])
         if best is None or placed_labelled > best[0]:
@@ -360,18 +388,35 @@ def sample_scene(
     placed, table_frame, target, up = best[1]
     objects, next_id = [], 1
     for model, labelled, R, t in placed:
-        objects.append(PlacedObject(model, R, t, next_id if labelled else 0, sample_material(randomization, rng)))
+        objects.append(
+            PlacedObject(
+                model, R, t, next_id if labelled else 0, sample_material(randomization, rng)
+            )
+        )
         next_id += int(labelled)
     table = None
     if table_frame is not None:
-        table = TablePlane(R=table_frame[0], t=table_frame[1], half_size=rng.uniform(*config.table_half_size),
-                           material=sample_material(randomization, rng, table=True))
+        table = TablePlane(
+            R=table_frame[0],
+            t=table_frame[1],
+            half_size=rng.uniform(*config.table_half_size),
+            material=sample_material(randomization, rng, table=True),
+        )
     lights = sample_lights(randomization, rng, target, up)
     ambient = (float(rng.uniform(*randomization.ambient)),) * 3
     if backgrounds is not None:
         background = backgrounds.sample(rng, image_size)
     else:
-        kind = randomization.background_kinds[int(rng.integers(len(randomization.background_kinds)))]
+        kind = randomization.background_kinds[
+            int(rng.integers(len(randomization.background_kinds)))
+        ]
         background = procedural_background(kind, rng, image_size)
-    return SceneDescription(K=K, image_size=tuple(image_size), objects=objects, lights=lights,
-                            ambient=ambient, background=background, table=table)
+    return SceneDescription(
+        K=K,
+        image_size=tuple(image_size),
+        objects=objects,
+        lights=lights,
+        ambient=ambient,
+        background=background,
+        table=table,
+    )

@@ -18,7 +18,14 @@ import numpy as np
 from posenet.assets.model import ObjectModel
 from posenet.geometry.checks import RIGID_TOLERANCE, is_rotation_matrix
 
-__all__ = ["LIGHT_KINDS", "Light", "PlacedObject", "SceneDescription", "SurfaceMaterial", "TablePlane"]
+__all__ = [
+    "LIGHT_KINDS",
+    "Light",
+    "PlacedObject",
+    "SceneDescription",
+    "SurfaceMaterial",
+    "TablePlane",
+]
 
 LIGHT_KINDS = ("directional", "point", "spot")
 
@@ -85,9 +92,14 @@ class SurfaceMaterial:
         if self.texture is not None:
             tex = np.asarray(self.texture)
             if tex.dtype != np.uint8 or tex.ndim != 3 or tex.shape[2] != 3:
-                raise ValueError(f"texture: expected an (h, w, 3) uint8 image, got {tex.dtype} {tex.shape}")
+                raise ValueError(
+                    f"texture: expected an (h, w, 3) uint8 image, got {tex.dtype} {tex.shape}"
+                )
         if not (np.isfinite(self.texture_scale) and self.texture_scale > 0):
-            raise ValueError(f"texture_scale: expected a finite value > 0 (tiles per metre), got {self.texture_scale}")
+            raise ValueError(
+                "texture_scale: expected a finite value > 0 (tiles per metre), "
+                f"got {self.texture_scale}"
+            )
         if not np.isfinite(self.texture_angle):
             raise ValueError(f"texture_angle: expected a finite angle, got {self.texture_angle}")
 
@@ -148,7 +160,9 @@ class Light:
 
     def __post_init__(self) -> None:
         if self.kind not in LIGHT_KINDS:
-            raise ValueError(f"kind: unknown light kind {self.kind!r}; expected one of {list(LIGHT_KINDS)}")
+            raise ValueError(
+                f"kind: unknown light kind {self.kind!r}; expected one of {list(LIGHT_KINDS)}"
+            )
         if not (np.isfinite(self.intensity) and self.intensity >= 0):
             raise ValueError(f"intensity: expected a finite value >= 0, got {self.intensity}")
         self.position = _vector(self.position, "position")
@@ -223,10 +237,14 @@ class SceneDescription:
     def __post_init__(self) -> None:
         K = np.asarray(self.K, dtype=np.float64)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix with fx, fy > 0, got {K.tolist()}")
+            raise ValueError(
+                f"K: expected a finite (3, 3) intrinsic matrix with fx, fy > 0, got {K.tolist()}"
+            )
         self.K = K
         if len(self.image_size) != 2 or min(int(v) for v in self.image_size) < 1:
-            raise ValueError(f"image_size: expected (H, W) with positive sizes, got {self.image_size!r}")
+            raise ValueError(
+                f"image_size: expected (H, W) with positive sizes, got {self.image_size!r}"
+            )
         self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
         ids = [o.instance_id for o in self.objects if o.instance_id > 0]
         if sorted(ids) != list(range(1, len(ids) + 1)):
@@ -238,7 +256,9 @@ class SceneDescription:
             self.background = np.zeros((H, W, 3), dtype=np.uint8)
         bg = np.asarray(self.background)
         if bg.shape != (H, W, 3) or bg.dtype != np.uint8:
-            raise ValueError(f"background: expected a ({H}, {W}, 3) uint8 image, got {bg.dtype} {bg.shape}")
+            raise ValueError(
+                f"background: expected a ({H}, {W}, 3) uint8 image, got {bg.dtype} {bg.shape}"
+            )
 
     @property
     def labelled(self) -> list[PlacedObject]:

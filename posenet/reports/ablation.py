@@ -37,7 +37,12 @@ import numpy as np
 
 from posenet.atomic_io import write_atomic
 from posenet.geometry.rotations import REPRESENTATIONS
-from posenet.reports.run_files import CONFIG_FILE, TEST_ERRORS_FILE, load_run_config, load_test_errors
+from posenet.reports.run_files import (
+    CONFIG_FILE,
+    TEST_ERRORS_FILE,
+    load_run_config,
+    load_test_errors,
+)
 
 __all__ = [
     "STATISTICS",
@@ -225,10 +230,18 @@ def summarize_runs(runs: Sequence[RunRecord], skipped: Sequence[Path] = ()) -> A
     loss = _refuse_mixed(runs, "loss", "loss (model.loss)")
     sizes = {run.errors.size for run in runs}
     if len(sizes) > 1:
-        raise MixedRunsError(f"runs: expected the same test set for all runs, got sizes {sorted(sizes)}")
-    ordered = sorted(runs, key=lambda run: (_representation_order(run.representation), run.seed, str(run.path)))
+        raise MixedRunsError(
+            f"runs: expected the same test set for all runs, got sizes {sorted(sizes)}"
+        )
+    ordered = sorted(
+        runs, key=lambda run: (_representation_order(run.representation), run.seed, str(run.path))
+    )
     summary = AblationSummary(
-        experiment=experiment, loss=loss, test_samples=sizes.pop(), runs=ordered, skipped=list(skipped)
+        experiment=experiment,
+        loss=loss,
+        test_samples=sizes.pop(),
+        runs=ordered,
+        skipped=list(skipped),
     )
     for run in ordered:
         summary.per_run[str(run.path)] = error_statistics(run.errors)
@@ -254,11 +267,14 @@ def _cell(mean: float, std: float | None) -> str:
 
 def summary_markdown(summary: AblationSummary) -> str:
     """The markdown table of a summary, with the runs it read."""
-    columns = ["representation", "runs"] + [f"{title} ({unit})" for title, unit in STATISTICS.values()]
+    columns = ["representation", "runs"] + [
+        f"{title} ({unit})" for title, unit in STATISTICS.values()
+    ]
     lines = [
         f"# {summary.experiment}: rotation error on {summary.test_samples} test samples",
         "",
-        f"Loss: {summary.loss}. Each cell is the mean ± std over runs (seeds) of the run's statistic.",
+        f"Loss: {summary.loss}. Each cell is the mean ± std over runs (seeds) of the run's "
+        "statistic.",
         "",
         "| " + " | ".join(columns) + " |",
         "|" + "---|" * len(columns),
@@ -349,11 +365,20 @@ def _plots(summary: AblationSummary) -> tuple[bytes, bytes]:
     for index, name in enumerate(representations):
         degrees = np.rad2deg(pooled[name])
         bins = np.clip(np.digitize(np.rad2deg(angles[name]), edges) - 1, 0, len(centres) - 1)
-        mean = np.array([degrees[bins == b].mean() if np.any(bins == b) else np.nan for b in range(len(centres))])
-        peak = np.array([degrees[bins == b].max() if np.any(bins == b) else np.nan for b in range(len(centres))])
+        mean = np.array(
+            [
+                degrees[bins == b].mean() if np.any(bins == b) else np.nan
+                for b in range(len(centres))
+            ]
+        )
+        peak = np.array(
+            [degrees[bins == b].max() if np.any(bins == b) else np.nan for b in range(len(centres))]
+        )
         colour = f"C{index}"
         axis.plot(centres, np.maximum(mean, 1e-4), color=colour, label=f"{name} mean")
-        axis.plot(centres, np.maximum(peak, 1e-4), color=colour, linestyle="--", label=f"{name} max")
+        axis.plot(
+            centres, np.maximum(peak, 1e-4), color=colour, linestyle="--", label=f"{name} max"
+        )
     axis.set_yscale("log")
     axis.set_xlabel("ground-truth rotation angle (deg)")
     axis.set_ylabel("rotation error (deg)")
@@ -388,7 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="python -m posenet.reports.ablation", description=__doc__.split("\n\n")[0]
     )
     parser.add_argument("directory", type=Path, help="a multirun directory of one ablation")
-    parser.add_argument("--output", type=Path, default=None, help="where to write (default: the directory)")
+    parser.add_argument(
+        "--output", type=Path, default=None, help="where to write (default: the directory)"
+    )
     args = parser.parse_args(argv)
     try:
         runs, skipped = find_runs(args.directory)

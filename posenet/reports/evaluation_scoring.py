@@ -575,7 +575,9 @@ def score_instances(
             another size than its image.
     """
     if bop_points not in BOP_POINT_SOURCES:
-        raise ValueError(f"bop_points: expected one of {list(BOP_POINT_SOURCES)}, got {bop_points!r}")
+        raise ValueError(
+            f"bop_points: expected one of {list(BOP_POINT_SOURCES)}, got {bop_points!r}"
+        )
     flat = _flatten(images)
     if not flat:
         raise ValueError("images: expected at least one evaluated object, got none")

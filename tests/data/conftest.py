@@ -12,8 +12,12 @@ TINY_CONFIG = {
     # The NOCS camera scaled by 0.2 (pixel centres: cx = (W - 1) / 2).
     "camera": {"fx": 115.5, "fy": 115.5, "cx": 63.5, "cy": 47.5},
     "models": {"source": "procedural", "train_instances": 1, "test_instances": 1},
-    "scene": {"num_objects": [3, 4], "num_distractors": [1, 1], "min_visible_pixels": 10,
-              "camera_distance": [0.5, 0.8]},
+    "scene": {
+        "num_objects": [3, 4],
+        "num_distractors": [1, 1],
+        "min_visible_pixels": 10,
+        "camera_distance": [0.5, 0.8],
+    },
     "splits": {"train": 0.5, "val": 0.25, "test": 0.25},
 }
 

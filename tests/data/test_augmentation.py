@@ -22,13 +22,17 @@ def test_same_seed_same_result_and_the_global_stream_is_untouched():
 
 
 def test_identity_settings_leave_the_image_unchanged():
-    augment = ColorAugmentation(brightness=0, contrast=0, saturation=0, hue=0, blur_probability=0, noise_probability=0)
+    augment = ColorAugmentation(
+        brightness=0, contrast=0, saturation=0, hue=0, blur_probability=0, noise_probability=0
+    )
     torch.testing.assert_close(augment(_image(), seed=1), _image())
 
 
 def test_brightness_only_is_torchvisions_adjustment_with_a_factor_in_range():
     image = _image() * 0.5  # no clipping at the top
-    augment = ColorAugmentation(brightness=0.3, contrast=0, saturation=0, blur_probability=0, noise_probability=0)
+    augment = ColorAugmentation(
+        brightness=0.3, contrast=0, saturation=0, blur_probability=0, noise_probability=0
+    )
     factors = []
     for seed in range(50):
         out = augment(image, seed)
@@ -40,7 +44,14 @@ def test_brightness_only_is_torchvisions_adjustment_with_a_factor_in_range():
 
 def test_noise_has_the_configured_spread():
     image = torch.full((3, 64, 64), 0.5)
-    augment = ColorAugmentation(brightness=0, contrast=0, saturation=0, blur_probability=0, noise_probability=1.0, noise_sigma=0.05)
+    augment = ColorAugmentation(
+        brightness=0,
+        contrast=0,
+        saturation=0,
+        blur_probability=0,
+        noise_probability=1.0,
+        noise_sigma=0.05,
+    )
     assert (augment(image, 3) - image).std().item() == pytest.approx(0.05, rel=0.1)
 
 

@@ -22,8 +22,12 @@ def test_layout_and_units(bop_root, tiny_dataset):
     gt = json.loads((scene / "scene_gt.json").read_text())
     native = SceneDataset(tiny_dataset, split="train")[0]
     first = gt["0"][0]
-    np.testing.assert_allclose(first["cam_t_m2c"], native["objects"][0]["t"] * 1000.0)  # millimetres
-    assert (scene / "mask" / "000000_000000.png").is_file() and (scene / "mask_visib" / "000000_000000.png").is_file()
+    np.testing.assert_allclose(
+        first["cam_t_m2c"], native["objects"][0]["t"] * 1000.0
+    )  # millimetres
+    assert (scene / "mask" / "000000_000000.png").is_file() and (
+        scene / "mask_visib" / "000000_000000.png"
+    ).is_file()
     info = json.loads((bop_root / "models" / "models_info.json").read_text())
     model = SceneDataset(tiny_dataset).models[first["obj_id"]]
     assert info[str(first["obj_id"])]["diameter"] == pytest.approx(model.diameter * 1000.0)

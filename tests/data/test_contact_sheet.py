@@ -15,9 +15,14 @@ def test_sheet_shows_rgb_depth_mask_and_nocs(tiny_dataset):
     height = round(96 * 320 / 128)
     assert sheet.shape == (3 * height, 4 * 320, 3)
     item = dataset[0]
-    nocs_tile = cv2.resize(np.clip(item["nocs"] * 255 + 0.5, 0, 255).astype(np.uint8), (320, height),
-                           interpolation=cv2.INTER_AREA)
-    assert np.array_equal(sheet[height // 2 :height, 960:], nocs_tile[height // 2 :])  # below the caption
+    nocs_tile = cv2.resize(
+        np.clip(item["nocs"] * 255 + 0.5, 0, 255).astype(np.uint8),
+        (320, height),
+        interpolation=cv2.INTER_AREA,
+    )
+    assert np.array_equal(
+        sheet[height // 2 : height, 960:], nocs_tile[height // 2 :]
+    )  # below the caption
 
 
 def test_command_line_writes_a_png(tiny_dataset, tmp_path):

@@ -8,7 +8,9 @@ from posenet.models.crop_pose import site_to_translation, translation_to_site
 
 
 def test_one_item_per_visible_object_with_the_documented_shapes(fake_scenes):
-    dataset = ObjectCropDataset(fake_scenes, crop_size=32, label_stride=2, classes="object", model_points=64)
+    dataset = ObjectCropDataset(
+        fake_scenes, crop_size=32, label_stride=2, classes="object", model_points=64
+    )
     assert len(dataset) == 2 * len(fake_scenes)
     item = dataset[0]
     assert item["rgb"].shape == (3, 32, 32) and item["rgb"].dtype == torch.float32
@@ -50,15 +52,25 @@ def test_labels_are_exact_and_consistent_with_the_crop_intrinsics(fake_scenes, k
 def test_translation_targets_round_trip_through_the_item_boxes(fake_scenes):
     dataset = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", labels=False)
     batch = collate_crops([dataset[(i, i)] for i in range(len(dataset))])
-    site = translation_to_site(batch["t"].double(), batch["K"].double(), batch["box_center"].double(), batch["box_size"].double(), 32)
+    site = translation_to_site(
+        batch["t"].double(),
+        batch["K"].double(),
+        batch["box_center"].double(),
+        batch["box_size"].double(),
+        32,
+    )
     assert site[:, :2].abs().max() < 0.5  # the object centre lies inside its jittered crop
-    back = site_to_translation(site, batch["K"].double(), batch["box_center"].double(), batch["box_size"].double(), 32)
+    back = site_to_translation(
+        site, batch["K"].double(), batch["box_center"].double(), batch["box_size"].double(), 32
+    )
     torch.testing.assert_close(back, batch["t"].double())
     assert "mask" not in batch
 
 
 def test_training_items_depend_on_the_seed_only(fake_scenes):
-    dataset = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation())
+    dataset = ObjectCropDataset(
+        fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation()
+    )
     a, b, c = dataset[(2, 99)], dataset[(2, 99)], dataset[(2, 100)]
     torch.testing.assert_close(a["rgb"], b["rgb"])
     torch.testing.assert_close(a["box_center"], b["box_center"])
@@ -81,7 +93,9 @@ def test_filters_and_bad_options(fake_scenes):
     assert [categories[i]["class_index"].item() for i in (0, 1)] == [4, 3]  # laptop 5, can 4
     fake_scenes.items[0]["objects"][0]["visib_fract"] = 0.05
     assert len(ObjectCropDataset(fake_scenes, classes="object")) == 2 * len(fake_scenes) - 1
-    assert len(ObjectCropDataset(fake_scenes, classes="object", min_box_size=41)) == len(fake_scenes)
+    assert len(ObjectCropDataset(fake_scenes, classes="object", min_box_size=41)) == len(
+        fake_scenes
+    )
     with pytest.raises(ValueError, match="classes"):
         ObjectCropDataset(fake_scenes, classes="instance")
     with pytest.raises(ValueError, match="label_stride"):
@@ -101,35 +115,59 @@ def test_mug_without_visible_handle_is_scored_as_symmetric(fake_scenes):
     # The loss is symmetric too: 6 rotations about the y axis through the origin, 60 deg apart.
     transforms = item["symmetry_transforms"].double()
     assert transforms.shape == (6, 4, 4)
-    angles = sorted(round(float(torch.rad2deg(torch.atan2(T[0, 2], T[0, 0]))) % 360) for T in transforms)
+    angles = sorted(
+        round(float(torch.rad2deg(torch.atan2(T[0, 2], T[0, 0]))) % 360) for T in transforms
+    )
     assert angles == [0, 60, 120, 180, 240, 300]
-    torch.testing.assert_close(transforms[:, :3, 1], torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(6, 3))
+    torch.testing.assert_close(
+        transforms[:, :3, 1], torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(6, 3)
+    )
     assert float(transforms[:, :3, 3].abs().max()) == 0.0
     kept = ObjectCropDataset(fake_scenes, classes="category", symmetric_hidden_handle=False)[0]
     assert kept["symmetry_transforms"].shape == (1, 4, 4)
     obj.update(handle_visible=True)
-    assert ObjectCropDataset(fake_scenes, classes="category")[0]["symmetry_transforms"].shape == (1, 4, 4)
+    assert ObjectCropDataset(fake_scenes, classes="category")[0]["symmetry_transforms"].shape == (
+        1,
+        4,
+        4,
+    )
 
 
 @pytest.mark.parametrize("key", [1, (4, 17)])
 def test_uncached_items_equal_cached_ones(fake_scenes, key):
-    cached = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation())
-    uncached = ObjectCropDataset(fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation(), cache=False)
+    cached = ObjectCropDataset(
+        fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation()
+    )
+    uncached = ObjectCropDataset(
+        fake_scenes, crop_size=32, classes="object", augmentation=ColorAugmentation(), cache=False
+    )
     assert uncached.index == cached.index
     a, b = cached[key], uncached[key]
     assert a.keys() == b.keys()
     for name in a:
         torch.testing.assert_close(a[name], b[name])
     with pytest.raises(ValueError, match="cache"):
-        uncached.regions
+        _ = uncached.regions
 
 
 @pytest.mark.parametrize("cache", [True, False])
 def test_depth_points_without_labels_are_those_of_the_labelled_items(fake_scenes, cache):
     """Evaluation of a depth-input model reads the crop's camera points but no labels."""
-    labelled = ObjectCropDataset(fake_scenes, crop_size=32, label_stride=2, classes="object", cache=cache)
-    inputs_only = ObjectCropDataset(fake_scenes, crop_size=32, label_stride=2, classes="object", labels=False, points=True, cache=cache)
-    rgb_only = ObjectCropDataset(fake_scenes, crop_size=32, label_stride=2, classes="object", labels=False, cache=cache)
+    labelled = ObjectCropDataset(
+        fake_scenes, crop_size=32, label_stride=2, classes="object", cache=cache
+    )
+    inputs_only = ObjectCropDataset(
+        fake_scenes,
+        crop_size=32,
+        label_stride=2,
+        classes="object",
+        labels=False,
+        points=True,
+        cache=cache,
+    )
+    rgb_only = ObjectCropDataset(
+        fake_scenes, crop_size=32, label_stride=2, classes="object", labels=False, cache=cache
+    )
     item = inputs_only[0]
     assert "mask" not in item and "coords" not in item and "points" not in rgb_only[0]
     torch.testing.assert_close(item["points"], labelled[0]["points"])

@@ -42,7 +42,9 @@ def test_nearest_crop_samples_the_source_pixel_under_each_crop_pixel():
 def test_crop_intrinsics_agree_with_the_warped_pixels():
     """A 3D point projected with K_crop lands on the crop pixel whose source pixel it hit."""
     rng = np.random.default_rng(0)
-    points = np.column_stack([rng.uniform(-0.05, 0.05, 200), rng.uniform(-0.05, 0.05, 200), rng.uniform(0.5, 0.7, 200)])
+    points = np.column_stack(
+        [rng.uniform(-0.05, 0.05, 200), rng.uniform(-0.05, 0.05, 200), rng.uniform(0.5, 0.7, 200)]
+    )
     pixels, _ = cv2.projectPoints(points, np.zeros(3), np.zeros(3), K, None)
     pixels = pixels.reshape(-1, 2)
     box = CropBox(center=(161.2, 118.9), size=110.0)
@@ -62,7 +64,10 @@ def test_crop_intrinsics_agree_with_the_warped_pixels():
 
 def test_jitter_is_seeded_and_bounded():
     base = object_crop_box((50, 60, 40, 20))
-    boxes = [jitter_crop_box(base, (50, 60, 40, 20), np.random.default_rng(s), 0.25, 0.25) for s in range(200)]
+    boxes = [
+        jitter_crop_box(base, (50, 60, 40, 20), np.random.default_rng(s), 0.25, 0.25)
+        for s in range(200)
+    ]
     again = jitter_crop_box(base, (50, 60, 40, 20), np.random.default_rng(7), 0.25, 0.25)
     assert again == boxes[7]
     shifts = np.array([b.center for b in boxes]) - np.array(base.center)
@@ -91,10 +96,18 @@ def test_outside_pixels_are_zero_and_channels_are_kept():
     crop = warp_crop(mask, CropBox(center=(0.0, 0.0), size=10.0), 10, nearest=True)
     assert crop.shape == (10, 10)
     assert crop[:4, :4].sum() == 0 and crop[6:, 6:].min() == 1
-    single = warp_crop(np.ones((10, 10, 1), dtype=np.float32), CropBox((5.0, 5.0), 4.0), 6, nearest=False)
+    single = warp_crop(
+        np.ones((10, 10, 1), dtype=np.float32), CropBox((5.0, 5.0), 4.0), 6, nearest=False
+    )
     assert single.shape == (6, 6, 1)
     with pytest.raises(ValueError, match="source_box"):
-        warp_crop(np.zeros((10, 12), dtype=np.uint8), CropBox((5.0, 5.0), 4.0), 6, True, source_box=CropBox((5.0, 5.0), 4.0))
+        warp_crop(
+            np.zeros((10, 12), dtype=np.uint8),
+            CropBox((5.0, 5.0), 4.0),
+            6,
+            True,
+            source_box=CropBox((5.0, 5.0), 4.0),
+        )
 
 
 def test_crop_maps_are_the_camera_modules():
@@ -102,5 +115,9 @@ def test_crop_maps_are_the_camera_modules():
 
     box = CropBox(center=(123.4, 77.7), size=91.3)
     for size in (32, 64):
-        np.testing.assert_allclose(box.transform(size), crop_transform(box.corners, (size, size)), atol=1e-12)
-        np.testing.assert_allclose(box.intrinsics(K, size), crop_intrinsics(K, box.corners, (size, size)), atol=1e-9)
+        np.testing.assert_allclose(
+            box.transform(size), crop_transform(box.corners, (size, size)), atol=1e-12
+        )
+        np.testing.assert_allclose(
+            box.intrinsics(K, size), crop_intrinsics(K, box.corners, (size, size)), atol=1e-9
+        )

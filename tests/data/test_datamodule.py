@@ -3,8 +3,8 @@ import logging
 import numpy as np
 import pytest
 import torch
-
 from training_setup import smoke_generate_config
+
 from posenet.data import SceneDataset
 from posenet.data.datamodule import CropConcat, MixtureSampler, PoseDataModule
 
@@ -57,20 +57,35 @@ def test_crop_concat_forwards_int_and_seeded_keys():
 
 
 def _module(sources, **options):
-    crop = {"crop_size": 32, "label_stride": 2, "min_box_size": 4, "min_visible_fraction": 0.05, "model_points": 32}
+    crop = {
+        "crop_size": 32,
+        "label_stride": 2,
+        "min_box_size": 4,
+        "min_visible_fraction": 0.05,
+        "model_points": 32,
+    }
     return PoseDataModule(sources, crop=crop, batch_size=4, eval_batch_size=4, seed=0, **options)
 
 
 @pytest.mark.xdist_group("tiny_datasets")
 def test_category_level_splits_hold_out_instances(tiny_datasets):
     root = tiny_datasets["nocs"]
-    module = _module({"synthetic": {"root": str(root)}}, classes="category", num_classes=6, augmentation={})
+    module = _module(
+        {"synthetic": {"root": str(root)}}, classes="category", num_classes=6, augmentation={}
+    )
     module.setup("fit")
     module.setup("test")
     batch = next(iter(module.train_dataloader()))
     assert batch["rgb"].shape == (4, 3, 32, 32) and batch["mask"].shape == (4, 16, 16)
-    train_objects = {int(o) for d in module.datasets["train"] for o in (r.target["obj_id"] for r in d.regions)}
-    held_out = {int(o) for split in ("val", "test") for d in module.datasets[split] for o in (r.target["obj_id"] for r in d.regions)}
+    train_objects = {
+        int(o) for d in module.datasets["train"] for o in (r.target["obj_id"] for r in d.regions)
+    }
+    held_out = {
+        int(o)
+        for split in ("val", "test")
+        for d in module.datasets[split]
+        for o in (r.target["obj_id"] for r in d.regions)
+    }
     assert train_objects and held_out and not train_objects & held_out
     val_scenes = {int(r.target["scene_id"]) for d in module.datasets["val"] for r in d.regions}
     assert val_scenes <= set(SceneDataset(root, split="val").scene_ids)
@@ -84,7 +99,10 @@ def test_uncached_crops_index_native_scenes_from_their_meta(tiny_datasets):
 
     scenes = SceneDataset(tiny_datasets["nocs"], split="train")
     options = {"crop_size": 32, "min_box_size": 4, "min_visible_fraction": 0.05, "model_points": 8}
-    cached, uncached = ObjectCropDataset(scenes, **options), ObjectCropDataset(scenes, cache=False, **options)
+    cached, uncached = (
+        ObjectCropDataset(scenes, **options),
+        ObjectCropDataset(scenes, cache=False, **options),
+    )
     assert uncached.index == cached.index and len(cached) > 0
     torch.testing.assert_close(uncached[0]["coords"], cached[0]["coords"])
 
@@ -92,7 +110,10 @@ def test_uncached_crops_index_native_scenes_from_their_meta(tiny_datasets):
 @pytest.mark.xdist_group("tiny_datasets")
 def test_cotraining_draws_each_source_at_its_ratio(tiny_datasets):
     root = str(tiny_datasets["instance"])
-    sources = {"synthetic": {"root": root, "ratio": 3.0}, "real": {"root": root, "ratio": 1.0, "splits": {"val": None, "test": None}}}
+    sources = {
+        "synthetic": {"root": root, "ratio": 3.0},
+        "real": {"root": root, "ratio": 1.0, "splits": {"val": None, "test": None}},
+    }
     module = _module(sources, classes="object", num_classes=12, epoch_size=2000)
     module.setup("fit")
     loader = module.train_dataloader()
@@ -104,7 +125,9 @@ def test_cotraining_draws_each_source_at_its_ratio(tiny_datasets):
 
 @pytest.mark.xdist_group("tiny_datasets")
 def test_more_objects_than_model_classes_is_an_error(tiny_datasets):
-    module = _module({"synthetic": {"root": str(tiny_datasets["instance"])}}, classes="object", num_classes=3)
+    module = _module(
+        {"synthetic": {"root": str(tiny_datasets["instance"])}}, classes="object", num_classes=3
+    )
     with pytest.raises(ValueError, match="num_classes"):
         module.setup("fit")
 
@@ -118,7 +141,9 @@ def test_prepare_data_generates_once_and_then_reuses(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="posenet.data.datamodule"):
         module.prepare_data()
     lines = [r.getMessage() for r in caplog.records if r.name == "posenet.data.datamodule"]
-    assert len(lines) == 1 and str(root) in lines[0] and "is missing, generating 2 scenes" in lines[0]
+    assert (
+        len(lines) == 1 and str(root) in lines[0] and "is missing, generating 2 scenes" in lines[0]
+    )
     assert len(SceneDataset(root)) == 2
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="posenet.data.datamodule"):

@@ -29,8 +29,22 @@ def test_items_follow_the_contract(tiny_dataset):
     ids = sorted(np.unique(item["mask"][item["mask"] > 0]).tolist())
     assert ids == [o["instance_id"] for o in item["objects"]]
     for obj in item["objects"]:
-        assert {"instance_id", "category", "obj_id", "name", "R", "t", "scale", "size", "center", "symmetry",
-                "handle_visible", "visib_fract", "bbox_visib", "bbox_obj"} <= set(obj)
+        assert {
+            "instance_id",
+            "category",
+            "obj_id",
+            "name",
+            "R",
+            "t",
+            "scale",
+            "size",
+            "center",
+            "symmetry",
+            "handle_visible",
+            "visib_fract",
+            "bbox_visib",
+            "bbox_obj",
+        } <= set(obj)
         assert isinstance(obj["symmetry"], Symmetry)
         assert obj["R"].shape == (3, 3) and obj["t"].shape == (3,)
         assert 0.1 <= obj["visib_fract"] <= 1.0
@@ -73,7 +87,9 @@ def test_category_conventions_show_in_the_data(tiny_dataset):
     handles = 0
     for index in range(len(dataset)):
         item = dataset[index]
-        meta = json.loads((tiny_dataset / "scenes" / f"{item['scene_id']:06d}" / "meta.json").read_text())
+        meta = json.loads(
+            (tiny_dataset / "scenes" / f"{item['scene_id']:06d}" / "meta.json").read_text()
+        )
         normal = np.asarray(meta["table_normal"])
         for obj in item["objects"]:
             np.testing.assert_allclose(obj["R"] @ [0.0, 1.0, 0.0], normal, atol=1e-9)  # y up
@@ -109,7 +125,9 @@ def test_splits_use_held_out_instances(tiny_dataset):
         for item in dataset:
             assert item["split"] == split
             for obj in item["objects"]:
-                assert dataset.models[obj["obj_id"]].split == ("train" if split == "train" else "test")
+                assert dataset.models[obj["obj_id"]].split == (
+                    "train" if split == "train" else "test"
+                )
     assert total == 8
 
 
@@ -135,7 +153,9 @@ def test_reading_a_dataset_loads_no_renderer(tiny_dataset):
     import subprocess
     import sys
 
-    code = ("import sys\nfrom posenet.data import SceneDataset\nimport posenet.data.bop_format\n"
-            f"SceneDataset({str(tiny_dataset)!r})[0]\n"
-            "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules, 'renderer loaded'\n")
+    code = (
+        "import sys\nfrom posenet.data import SceneDataset\nimport posenet.data.bop_format\n"
+        f"SceneDataset({str(tiny_dataset)!r})[0]\n"
+        "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules, 'renderer loaded'\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)

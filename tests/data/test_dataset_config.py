@@ -39,7 +39,9 @@ def test_errors_name_the_key_and_list_valid_ones():
 
 def test_depth_sensor_is_off_unless_enabled():
     assert DatasetConfig.from_mapping({"models": {"source": "procedural"}}).depth_sensor is None
-    on = DatasetConfig.from_mapping({"models": {"source": "procedural"}, "depth_sensor": {"enabled": True}})
+    on = DatasetConfig.from_mapping(
+        {"models": {"source": "procedural"}, "depth_sensor": {"enabled": True}}
+    )
     assert on.depth_sensor is not None and on.depth_sensor.sigma_constant == pytest.approx(0.0012)
 
 

@@ -19,14 +19,23 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _files(root: Path) -> dict[str, bytes]:
-    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
 
 
 def _small(tiny_config):
-    return tiny_config(image_size=[48, 64], camera={"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
-                       scene={"min_visible_pixels": 5, "num_objects": [2, 3]},
-                       models={"source": "procedural", "categories": ["mug", "can", "camera"],
-                               "train_instances": 1, "test_instances": 1})
+    return tiny_config(
+        image_size=[48, 64],
+        camera={"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
+        scene={"min_visible_pixels": 5, "num_objects": [2, 3]},
+        models={
+            "source": "procedural",
+            "categories": ["mug", "can", "camera"],
+            "train_instances": 1,
+            "test_instances": 1,
+        },
+    )
 
 
 # Tests that start worker processes share one xdist worker (make test uses --dist loadgroup),
@@ -34,8 +43,12 @@ def _small(tiny_config):
 @pytest.mark.xdist_group("worker_pools")
 def test_same_bytes_for_one_and_two_workers(tmp_path, tiny_config):
     config = _small(tiny_config)
-    one = generate_dataset(config, tmp_path / "one", num_scenes=3, seed=7, workers=1, progress=False)
-    two = generate_dataset(config, tmp_path / "two", num_scenes=3, seed=7, workers=2, progress=False)
+    one = generate_dataset(
+        config, tmp_path / "one", num_scenes=3, seed=7, workers=1, progress=False
+    )
+    two = generate_dataset(
+        config, tmp_path / "two", num_scenes=3, seed=7, workers=2, progress=False
+    )
     a, b = _files(one), _files(two)
     assert sorted(a) == sorted(b) and any(k.endswith("labels.npz") for k in a)
     assert a == b
@@ -45,7 +58,9 @@ def test_same_bytes_for_one_and_two_workers(tmp_path, tiny_config):
 
 def test_resume_replaces_an_interrupted_scene_and_extends(tmp_path, tiny_config):
     config = _small(tiny_config)
-    reference = _files(generate_dataset(config, tmp_path / "ref", num_scenes=4, seed=1, progress=False))
+    reference = _files(
+        generate_dataset(config, tmp_path / "ref", num_scenes=4, seed=1, progress=False)
+    )
     root = tmp_path / "run"
     generate_dataset(config, root, num_scenes=2, seed=1, progress=False)
     # An interrupted write of scene 2: a temporary directory with a partial file.
@@ -66,10 +81,25 @@ def test_resume_after_killing_the_command_line(tmp_path, tiny_config):
     shutil.copytree(REPO / "configs", tmp_path / "configs")
     (config_dir / "small.yaml").write_text(json.dumps(config))
     root = tmp_path / "killed"
-    command = [sys.executable, "-m", "posenet.data.generate", "dataset=small", "num_scenes=20", f"output_dir={root}",
-               "seed=3", "workers=1", "progress=false", f"hydra.searchpath=[file://{tmp_path / 'configs'}]"]
-    process = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               env={**os.environ, "PYTHONPATH": str(REPO)})
+    command = [
+        sys.executable,
+        "-m",
+        "posenet.data.generate",
+        "dataset=small",
+        "num_scenes=20",
+        f"output_dir={root}",
+        "seed=3",
+        "workers=1",
+        "progress=false",
+        f"hydra.searchpath=[file://{tmp_path / 'configs'}]",
+    ]
+    process = subprocess.Popen(
+        command,
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and process.poll() is None:
@@ -127,8 +157,11 @@ def test_dataset_configs_load():
 
 
 def test_other_configs_generate(tmp_path, tiny_config):
-    small = {"image_size": [48, 64], "camera": {"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
-             "scene": {"min_visible_pixels": 5, "num_objects": [1, 2], "object_depth": [0.5, 0.7]}}
+    small = {
+        "image_size": [48, 64],
+        "camera": {"fx": 57.75, "fy": 57.75, "cx": 31.5, "cy": 23.5},
+        "scene": {"min_visible_pixels": 5, "num_objects": [1, 2], "object_depth": [0.5, 0.7]},
+    }
     instance = load_dataset_config("instance")
     instance.update(small, scene={**instance["scene"], **small["scene"]})
     root = generate_dataset(instance, tmp_path / "instance", num_scenes=2, progress=False)
@@ -169,13 +202,18 @@ def test_depth_sensor_and_background_images(tmp_path, tiny_config):
     # the coordinates follow the clean depth, not the noisy one
     obj = item["objects"][0]
     visible = item["mask"] == obj["instance_id"]
-    clean = (backproject_depth(item["depth_clean"].astype(np.float64), item["K"], visible) - obj["t"]) @ obj["R"]
+    clean = (
+        backproject_depth(item["depth_clean"].astype(np.float64), item["K"], visible) - obj["t"]
+    ) @ obj["R"]
     assert np.abs(clean - item["coords"][visible]).max() < 1e-5
     empty = cv2.erode((~surface).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     assert empty.any() and np.all(item["rgb"][empty] == (30, 200, 10))  # the user's image, as RGB
     with pytest.raises(ValueError, match="randomization.background_dir"):
-        generate_dataset(tiny_config(randomization={"background_dir": str(tmp_path / "none")}), tmp_path / "x",
-                         num_scenes=1)
+        generate_dataset(
+            tiny_config(randomization={"background_dir": str(tmp_path / "none")}),
+            tmp_path / "x",
+            num_scenes=1,
+        )
 
 
 @pytest.mark.xdist_group("worker_pools")
@@ -197,8 +235,8 @@ def test_the_renderer_side_does_not_import_torch(tmp_path, tiny_config):
     code = (
         "import json, sys\n"
         "from posenet.data.generate import generate_dataset\n"
-        f"generate_dataset(json.loads(open({str(config_path)!r}).read()), {str(tmp_path / 'out')!r}, "
-        "num_scenes=1, progress=False)\n"
+        f"generate_dataset(json.loads(open({str(config_path)!r}).read()), "
+        f"{str(tmp_path / 'out')!r}, num_scenes=1, progress=False)\n"
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)

@@ -32,14 +32,19 @@ def _check_exact(sample, tolerance=5e-4, share=0.99, surface_samples=300):
         assert np.mean(error < tolerance) >= share, obj.model.name
         # 2. independently: the stored coordinates lie on the mesh surface
         rng = np.random.default_rng(obj.instance_id)
-        picked = coords[visible][rng.choice(len(v), size=min(surface_samples, len(v)), replace=False)]
+        picked = coords[visible][
+            rng.choice(len(v), size=min(surface_samples, len(v)), replace=False)
+        ]
         _, distance, _ = trimesh.proximity.closest_point(obj.model.mesh, picked)
         assert np.mean(distance < tolerance) >= share, obj.model.name
 
 
 def test_labels_are_exact_for_procedural_meshes(tiny_config):
-    config = DatasetConfig.from_mapping(tiny_config(image_size=[120, 160], camera={"fx": 144.4, "fy": 144.4,
-                                                                                  "cx": 79.5, "cy": 59.5}))
+    config = DatasetConfig.from_mapping(
+        tiny_config(
+            image_size=[120, 160], camera={"fx": 144.4, "fy": 144.4, "cx": 79.5, "cy": 59.5}
+        )
+    )
     models = [make_instance(c, 0) for c in ("bottle", "bowl", "camera", "can", "laptop", "mug")]
     for seed in range(3):
         sample = synthesize_sample(models, config, np.random.default_rng(seed))
@@ -57,8 +62,12 @@ def test_labels_are_exact_for_imported_meshes(tmp_path, tiny_config):
     sphere.export(tmp_path / "cap.ply")
     models = load_mesh_folder(tmp_path)
     assert not models[0].mesh.is_volume  # cap.ply, first by name
-    config = DatasetConfig.from_mapping(tiny_config(scene={"layout": "random", "object_depth": [0.4, 0.6]},
-                                                    models={"source": "mesh_folder", "mesh_dir": str(tmp_path)}))
+    config = DatasetConfig.from_mapping(
+        tiny_config(
+            scene={"layout": "random", "object_depth": [0.4, 0.6]},
+            models={"source": "mesh_folder", "mesh_dir": str(tmp_path)},
+        )
+    )
     for seed in range(3):
         sample = synthesize_sample(models, config, np.random.default_rng(seed))
         assert sample.labels.objects
@@ -67,7 +76,9 @@ def test_labels_are_exact_for_imported_meshes(tmp_path, tiny_config):
 
 def test_foreground_of_mask_coords_and_depth_agree(tiny_config):
     config = DatasetConfig.from_mapping(tiny_config())
-    sample = synthesize_sample([make_instance("can", 0), make_instance("bowl", 0)], config, np.random.default_rng(0))
+    sample = synthesize_sample(
+        [make_instance("can", 0), make_instance("bowl", 0)], config, np.random.default_rng(0)
+    )
     labels = sample.labels
     fg = labels.mask > 0
     assert np.all(labels.depth[fg] > 0)
@@ -101,7 +112,9 @@ def test_handle_visibility_flips_when_the_handle_hides_behind_the_body():
         # The handle (beyond the body radius) is on the object's -x side.
         coords = labels.coords_image()[labels.mask == 1]
         radius = np.hypot(coords[:, 0], coords[:, 2])
-        assert np.all(coords[radius > scene.objects[0].model.params["body_outer_radius"] + 1e-3, 0] < 0)
+        assert np.all(
+            coords[radius > scene.objects[0].model.params["body_outer_radius"] + 1e-3, 0] < 0
+        )
     assert results == {"toward": True, "away": False, "left": True}
 
 
@@ -115,7 +128,9 @@ def test_handle_visible_rule_and_other_categories():
     assert handle_visible(mug, np.concatenate([body, np.repeat(handle, 20, 0)])) is True
     # A small mug: 0.5 % of its pixels is enough ...
     small = np.tile([radius * 0.9, 0.0, 0.0], (1000, 1))
-    assert handle_visible(mug, np.concatenate([small, np.repeat(handle, 6, 0)])) is True  # 6 >= 5.03
+    assert (
+        handle_visible(mug, np.concatenate([small, np.repeat(handle, 6, 0)])) is True
+    )  # 6 >= 5.03
     assert handle_visible(mug, np.concatenate([small, np.repeat(handle, 5, 0)])) is False
     # ... but never fewer than 3 pixels.
     tiny = np.tile([radius * 0.9, 0.0, 0.0], (200, 1))

@@ -35,7 +35,9 @@ def test_files_decode_to_the_float_labels(nocs_root, tiny_dataset):
         assert np.abs(coord[fg] - item["nocs"][fg]).max() <= 0.5 / 255 + 1e-6
         assert np.all(cv2.imread(f"{stem}_coord.png")[~fg] == 0)
         lines = (stem.parent / f"{stem.name}_meta.txt").read_text().split("\n")[:-1]
-        assert lines == [f"{o['instance_id']} {CATEGORY_IDS[o['category']]} {o['name']}" for o in item["objects"]]
+        assert lines == [
+            f"{o['instance_id']} {CATEGORY_IDS[o['category']]} {o['name']}" for o in item["objects"]
+        ]
 
 
 def test_coord_encoding_round_trip_and_errors():
@@ -43,8 +45,10 @@ def test_coord_encoding_round_trip_and_errors():
     nocs = rng.uniform(0, 1, size=(10, 12, 3))
     mask = (rng.uniform(size=(10, 12)) > 0.3).astype(np.int64)
     image = encode_coord_png(nocs, mask)
-    assert image[0, 0].tolist() in ([0, 0, 0], [round(255 * nocs[0, 0, 0]), round(255 * nocs[0, 0, 1]),
-                                               round(255 * (1 - nocs[0, 0, 2]))])
+    assert image[0, 0].tolist() in (
+        [0, 0, 0],
+        [round(255 * nocs[0, 0, 0]), round(255 * nocs[0, 0, 1]), round(255 * (1 - nocs[0, 0, 2]))],
+    )
     decoded = decode_coord_png(image, mask)
     assert np.abs(decoded - nocs)[mask > 0].max() <= 0.5 / 255 + 1e-7
     assert np.all(decoded[mask == 0] == 0)

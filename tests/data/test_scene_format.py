@@ -23,8 +23,10 @@ from posenet.geometry.symmetry import Symmetry
 
 
 def test_npz_bytes_are_deterministic_and_numpy_reads_them(tmp_path):
-    arrays = {"depth": np.random.default_rng(0).random((7, 9)).astype(np.float32),
-              "mask": np.arange(63, dtype=np.uint8).reshape(7, 9)}
+    arrays = {
+        "depth": np.random.default_rng(0).random((7, 9)).astype(np.float32),
+        "mask": np.arange(63, dtype=np.uint8).reshape(7, 9),
+    }
     write_npz(tmp_path / "a.npz", arrays, compress=("mask",))
     write_npz(tmp_path / "b.npz", arrays, compress=("mask",))
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
@@ -46,7 +48,11 @@ def test_models_round_trip(tmp_path):
     assert sorted(loaded) == [1001 + 4, 6001]
     for model in models:
         back = loaded[model.obj_id]
-        assert back.name == model.name and back.category == model.category and back.split == model.split
+        assert (
+            back.name == model.name
+            and back.category == model.category
+            and back.split == model.split
+        )
         assert back.params == model.params
         # binary PLY stores float32 vertices: 0.01 micrometre steps at these sizes
         np.testing.assert_allclose(back.mesh.vertices, model.mesh.vertices, atol=1e-8)

@@ -80,12 +80,16 @@ def test_corners_with_pose_torch_and_numpy_agree(dtype):
     poses[..., :3, 3] = rng.normal(size=(2, 3, 3))
     sizes = rng.uniform(0.1, 1.0, size=(2, 3, 3))
     numpy_corners = box_corners(sizes, poses)
-    torch_corners = box_corners(torch.from_numpy(sizes).to(dtype), torch.from_numpy(poses).to(dtype))
+    torch_corners = box_corners(
+        torch.from_numpy(sizes).to(dtype), torch.from_numpy(poses).to(dtype)
+    )
     assert numpy_corners.shape == (2, 3, 8, 3) and torch_corners.dtype == dtype
     np.testing.assert_allclose(torch_corners.double().numpy(), numpy_corners, atol=1e-6)
     # Each corner is the pose applied to the local corner.
     local = box_corners(sizes[1, 2])
-    np.testing.assert_allclose(numpy_corners[1, 2], local @ poses[1, 2, :3, :3].T + poses[1, 2, :3, 3])
+    np.testing.assert_allclose(
+        numpy_corners[1, 2], local @ poses[1, 2, :3, :3].T + poses[1, 2, :3, 3]
+    )
 
 
 def test_corners_gradcheck():

@@ -40,7 +40,10 @@ def test_default_camera_is_nocs_camera():
     assert DEFAULT_K.dtype == np.float64
     assert DEFAULT_IMAGE_SIZE == (480, 640)
     # The principal point is the image centre in OpenCV pixel coordinates.
-    assert DEFAULT_K[0, 2] == (DEFAULT_IMAGE_SIZE[1] - 1) / 2 and DEFAULT_K[1, 2] == (DEFAULT_IMAGE_SIZE[0] - 1) / 2
+    assert (
+        DEFAULT_K[0, 2] == (DEFAULT_IMAGE_SIZE[1] - 1) / 2
+        and DEFAULT_K[1, 2] == (DEFAULT_IMAGE_SIZE[0] - 1) / 2
+    )
 
 
 @pytest.mark.parametrize("K", [DEFAULT_K, OTHER_K])
@@ -55,14 +58,15 @@ def test_project_points_equals_cv2(K):
     torch.testing.assert_close(
         project_points(torch.as_tensor(camera, dtype=torch.float32), K),
         torch.as_tensor(expected[:, 0, :], dtype=torch.float32),
-        atol=1e-3, rtol=0,
+        atol=1e-3,
+        rtol=0,
     )
 
 
 def test_skew_enters_u_only():
     # cv2.projectPoints ignores K[0, 1]; the pinhole model with skew is u = (fx x + s y) / z + cx.
     x, y, z = 0.12, -0.07, 0.9
-    (u, v), = project_points(np.array([[x, y, z]]), SKEWED_K)
+    ((u, v),) = project_points(np.array([[x, y, z]]), SKEWED_K)
     assert u == pytest.approx((600.0 * x + 2.5 * y) / z + 300.2, abs=1e-12)
     assert v == pytest.approx(590.0 * y / z + 250.7, abs=1e-12)
 
@@ -71,7 +75,9 @@ def test_convention_pixel_centre_and_axes():
     # The optical axis hits (cx, cy); +x goes right (+u) and +y goes down (+v).
     points = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.0, 0.1, 1.0]])
     pixels = project_points(points, DEFAULT_K)
-    np.testing.assert_allclose(pixels, [[319.5, 239.5], [319.5 + 57.75, 239.5], [319.5, 239.5 + 57.75]])
+    np.testing.assert_allclose(
+        pixels, [[319.5, 239.5], [319.5 + 57.75, 239.5], [319.5, 239.5 + 57.75]]
+    )
     # Back-projection puts the pixel in column i, row j at (u, v) = (i, j).
     depth = np.zeros((480, 640))
     depth[239, 319] = 1.0
@@ -91,7 +97,9 @@ def test_backproject_then_project_returns_the_pixels(K):
     points = backproject_depth(depth, K)
     rows, cols = np.nonzero(np.isfinite(depth) & (depth > 0))
     np.testing.assert_allclose(points[:, 2], depth[rows, cols])
-    np.testing.assert_allclose(project_points(points, K), np.stack([cols, rows], axis=-1), atol=1e-9)
+    np.testing.assert_allclose(
+        project_points(points, K), np.stack([cols, rows], axis=-1), atol=1e-9
+    )
 
 
 def test_backproject_equals_open3d():
@@ -123,7 +131,9 @@ def test_backproject_mask_and_pairing_order():
     np.testing.assert_allclose(points, backproject_depth(np.where(valid, depth, 0.0), DEFAULT_K))
     rows, cols = np.nonzero(valid)
     assert nocs[valid].shape == points.shape
-    np.testing.assert_allclose(project_points(points, DEFAULT_K), np.stack([cols, rows], -1), atol=1e-9)
+    np.testing.assert_allclose(
+        project_points(points, DEFAULT_K), np.stack([cols, rows], -1), atol=1e-9
+    )
 
 
 def test_array_types_follow_the_input():
@@ -148,9 +158,13 @@ def test_dense_point_map_is_batched_and_agrees_with_backprojection():
     for b in range(2):
         valid = np.isfinite(depths[b]) & (depths[b] > 0)
         np.testing.assert_allclose(dense[b][valid], backproject_depth(depths[b], Ks[b]))
-        assert np.all(dense[b][depths[b] == 0] == 0.0) and np.all(np.isnan(dense[b][np.isnan(depths[b])]))
+        assert np.all(dense[b][depths[b] == 0] == 0.0) and np.all(
+            np.isnan(dense[b][np.isnan(depths[b])])
+        )
     # One K for a batch of depth maps broadcasts.
-    np.testing.assert_allclose(depth_to_point_map(depths, DEFAULT_K)[1], depth_to_point_map(depths[1], DEFAULT_K))
+    np.testing.assert_allclose(
+        depth_to_point_map(depths, DEFAULT_K)[1], depth_to_point_map(depths[1], DEFAULT_K)
+    )
 
 
 def test_project_points_is_batched_over_cameras():
@@ -166,11 +180,22 @@ def _sample_bilinear(image, pixels):
     u, v = pixels[:, 0], pixels[:, 1]
     u0, v0 = np.floor(u).astype(int), np.floor(v).astype(int)
     a, b = (u - u0)[:, None], (v - v0)[:, None]
-    return ((1 - a) * (1 - b) * image[v0, u0] + a * (1 - b) * image[v0, u0 + 1]
-            + (1 - a) * b * image[v0 + 1, u0] + a * b * image[v0 + 1, u0 + 1])
+    return (
+        (1 - a) * (1 - b) * image[v0, u0]
+        + a * (1 - b) * image[v0, u0 + 1]
+        + (1 - a) * b * image[v0 + 1, u0]
+        + a * b * image[v0 + 1, u0 + 1]
+    )
 
 
-@pytest.mark.parametrize(("slice_", "size"), [((40, 200, 100, 260), (128, 96)), ((0, 0, 480, 640), (240, 320)), ((33, 71, 97, 131), (64, 64))])
+@pytest.mark.parametrize(
+    ("slice_", "size"),
+    [
+        ((40, 200, 100, 260), (128, 96)),
+        ((0, 0, 480, 640), (240, 320)),
+        ((33, 71, 97, 131), (64, 64)),
+    ],
+)
 def test_crop_of_an_integer_slice_matches_cv2_resize(slice_, size):
     r0, c0, r1, c1 = slice_
     height, width = size
@@ -189,7 +214,9 @@ def test_crop_of_an_integer_slice_matches_cv2_resize(slice_, size):
     depth = np.zeros((480, 640))
     rows, cols = rng.integers(r0, r1, 100), rng.integers(c0, c1, 100)
     depth[rows, cols] = rng.uniform(0.5, 2.0, 100)
-    points = backproject_depth(depth, DEFAULT_K) + rng.uniform(-1e-3, 1e-3, (np.count_nonzero(depth), 3))
+    points = backproject_depth(depth, DEFAULT_K) + rng.uniform(
+        -1e-3, 1e-3, (np.count_nonzero(depth), 3)
+    )
     in_crop = project_points(points, K_crop)
     keep = np.all((in_crop > 2) & (in_crop < np.array([width, height]) - 3), axis=1)
     assert keep.sum() > 50
@@ -205,7 +232,11 @@ def test_crop_of_a_fractional_box_matches_roi_align_and_warp_affine(box):
     image = torch.from_numpy(source).permute(2, 0, 1)[None].double()
     # roi_align(aligned=True) puts pixel centres at i + 0.5: shift the box by +0.5.
     rois = torch.tensor([[0.0, *(c + 0.5 for c in box)]], dtype=torch.float64)
-    aligned = roi_align(image, rois, (height, width), sampling_ratio=1, aligned=True)[0].permute(1, 2, 0).numpy()
+    aligned = (
+        roi_align(image, rois, (height, width), sampling_ratio=1, aligned=True)[0]
+        .permute(1, 2, 0)
+        .numpy()
+    )
     K_crop = crop_intrinsics(SKEWED_K, np.array(box), (height, width))
     v, u = np.mgrid[0:height, 0:width]
     output = np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
@@ -230,29 +261,70 @@ def test_crop_is_batched():
     Ks = torch.from_numpy(np.stack([DEFAULT_K, SKEWED_K]))
     K_crop = crop_intrinsics(Ks, boxes, (32, 32))
     assert K_crop.shape == (2, 3, 3)
-    torch.testing.assert_close(K_crop[1], torch.from_numpy(crop_intrinsics(SKEWED_K, boxes[1].numpy(), (32, 32))))
+    torch.testing.assert_close(
+        K_crop[1], torch.from_numpy(crop_intrinsics(SKEWED_K, boxes[1].numpy(), (32, 32)))
+    )
 
 
 @pytest.mark.parametrize(
     ("call", "message"),
     [
-        (lambda: backproject_depth(np.ones((4, 4, 1)), DEFAULT_K), r"depth: expected shape \(H, W\)"),
-        (lambda: backproject_depth(np.ones((4, 4), dtype=np.uint16), DEFAULT_K), "depth: expected a floating-point array of metres"),
-        (lambda: backproject_depth(-np.ones((4, 4)), DEFAULT_K), "depth: expected z in metres >= 0"),
-        (lambda: backproject_depth(np.ones((4, 4)), DEFAULT_K, np.ones((4, 5), bool)), "mask: expected a bool array of shape"),
-        (lambda: backproject_depth(np.ones((4, 4)), np.stack([DEFAULT_K] * 2)), r"K: expected shape \(3, 3\)"),
-        (lambda: backproject_depth([[1.0]], DEFAULT_K), "depth: expected a numpy array or torch tensor"),
-        (lambda: depth_to_point_map(np.ones((3, 4, 4)), np.stack([DEFAULT_K] * 2)), "K: expected leading dims"),
-        (lambda: project_points(np.ones((4, 2)), DEFAULT_K), r"points: expected shape \(\.\.\., N, 3\)"),
+        (
+            lambda: backproject_depth(np.ones((4, 4, 1)), DEFAULT_K),
+            r"depth: expected shape \(H, W\)",
+        ),
+        (
+            lambda: backproject_depth(np.ones((4, 4), dtype=np.uint16), DEFAULT_K),
+            "depth: expected a floating-point array of metres",
+        ),
+        (
+            lambda: backproject_depth(-np.ones((4, 4)), DEFAULT_K),
+            "depth: expected z in metres >= 0",
+        ),
+        (
+            lambda: backproject_depth(np.ones((4, 4)), DEFAULT_K, np.ones((4, 5), bool)),
+            "mask: expected a bool array of shape",
+        ),
+        (
+            lambda: backproject_depth(np.ones((4, 4)), np.stack([DEFAULT_K] * 2)),
+            r"K: expected shape \(3, 3\)",
+        ),
+        (
+            lambda: backproject_depth([[1.0]], DEFAULT_K),
+            "depth: expected a numpy array or torch tensor",
+        ),
+        (
+            lambda: depth_to_point_map(np.ones((3, 4, 4)), np.stack([DEFAULT_K] * 2)),
+            "K: expected leading dims",
+        ),
+        (
+            lambda: project_points(np.ones((4, 2)), DEFAULT_K),
+            r"points: expected shape \(\.\.\., N, 3\)",
+        ),
         (lambda: project_points(np.ones((4, 3)), np.eye(4)), r"K: expected shape \(\.\.\., 3, 3\)"),
-        (lambda: project_points(np.ones((4, 3)), np.diag([577.5, -577.5, 1.0])), "K: expected positive focal"),
+        (
+            lambda: project_points(np.ones((4, 3)), np.diag([577.5, -577.5, 1.0])),
+            "K: expected positive focal",
+        ),
         (lambda: project_points(np.ones((4, 3)), np.full((3, 3), np.nan)), "K: expected finite"),
         (lambda: project_points(np.ones((4, 3)), DEFAULT_K * 2), "K: expected an upper-triangular"),
-        (lambda: crop_intrinsics(DEFAULT_K, np.array([5.0, 5.0, 5.0, 9.0]), (8, 8)), "box: expected x1 > x0"),
-        (lambda: crop_intrinsics(DEFAULT_K, np.array([5.0, 5.0, 9.0]), (8, 8)), r"box: expected shape \(\.\.\., 4\)"),
-        (lambda: crop_intrinsics(DEFAULT_K, np.array([0.0, 0.0, np.inf, 9.0]), (8, 8)), "box: expected finite"),
+        (
+            lambda: crop_intrinsics(DEFAULT_K, np.array([5.0, 5.0, 5.0, 9.0]), (8, 8)),
+            "box: expected x1 > x0",
+        ),
+        (
+            lambda: crop_intrinsics(DEFAULT_K, np.array([5.0, 5.0, 9.0]), (8, 8)),
+            r"box: expected shape \(\.\.\., 4\)",
+        ),
+        (
+            lambda: crop_intrinsics(DEFAULT_K, np.array([0.0, 0.0, np.inf, 9.0]), (8, 8)),
+            "box: expected finite",
+        ),
         (lambda: crop_intrinsics(DEFAULT_K, np.array([0.0, 0.0, 9.0, 9.0]), (8, 0)), "output_size"),
-        (lambda: crop_intrinsics(DEFAULT_K, np.array([0.0, 0.0, 9.0, 9.0]), (8.0, 8)), "output_size"),
+        (
+            lambda: crop_intrinsics(DEFAULT_K, np.array([0.0, 0.0, 9.0, 9.0]), (8.0, 8)),
+            "output_size",
+        ),
     ],
 )
 def test_bad_inputs_raise(call, message):

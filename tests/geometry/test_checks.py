@@ -242,4 +242,8 @@ def test_nearest_rotation_is_scipys_closest_rotation_of_a_rounded_matrix():
     assert projected.shape == (2, 2, 3, 3) and projected.dtype == np.float64
     expected = Rotation.from_matrix(rounded.reshape(4, 3, 3)).as_matrix().reshape(2, 2, 3, 3)
     np.testing.assert_allclose(projected, expected, atol=1e-9)
-    np.testing.assert_allclose(np.swapaxes(projected, -1, -2) @ projected, np.broadcast_to(np.eye(3), (2, 2, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(
+        np.swapaxes(projected, -1, -2) @ projected,
+        np.broadcast_to(np.eye(3), (2, 2, 3, 3)),
+        atol=1e-12,
+    )

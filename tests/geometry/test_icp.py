@@ -146,9 +146,9 @@ def test_metrics_at_init_match_open3d_and_brute_force():
         max_iterations=0,
         max_correspondence_distance=0.004,
     )
-    distance = np.linalg.norm(
-        _apply(init, source)[:, None, :] - target[None, :, :], axis=-1
-    ).min(-1)
+    distance = np.linalg.norm(_apply(init, source)[:, None, :] - target[None, :, :], axis=-1).min(
+        -1
+    )
     kept = distance < 0.004
     assert float(result.fitness) == pytest.approx(kept.mean(), abs=1e-12)
     assert float(result.rmse) == pytest.approx(np.sqrt(np.mean(distance[kept] ** 2)), abs=1e-12)
@@ -332,7 +332,9 @@ def test_estimate_normals_batched_and_masked():
 
 def test_kd_tree_pairs_are_nearest_neighbours():
     source, target, _ = _problem(count=600)
-    result = icp(torch.from_numpy(source), torch.from_numpy(target), max_correspondence_distance=1.0)
+    result = icp(
+        torch.from_numpy(source), torch.from_numpy(target), max_correspondence_distance=1.0
+    )
     distance, _ = cKDTree(target).query(_apply(result.transform.numpy(), source))
     assert float(result.rmse) == pytest.approx(np.sqrt(np.mean(distance**2)), abs=1e-12)
 

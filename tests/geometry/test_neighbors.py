@@ -73,11 +73,15 @@ def test_knn_matches_sorted_distances(engine):
     points = torch.rand(2, 3, 60, 3, generator=generator, dtype=torch.float64)
     distance, index = knn(points, 7, method=engine, chunk_elements=500)
     assert distance.shape == index.shape == (2, 3, 60, 7)
-    for cloud, d, i in zip(points.reshape(-1, 60, 3), distance.reshape(-1, 60, 7), index.reshape(-1, 60, 7)):
+    for cloud, d, i in zip(
+        points.reshape(-1, 60, 3), distance.reshape(-1, 60, 7), index.reshape(-1, 60, 7)
+    ):
         pairwise = _pairwise(cloud.numpy(), cloud.numpy())
         np.testing.assert_allclose(d.numpy(), np.sort(pairwise, axis=-1)[:, :7], atol=1e-12)
         assert np.array_equal(i[:, 0].numpy(), np.arange(60))
-        np.testing.assert_allclose(np.take_along_axis(pairwise, i.numpy(), -1), d.numpy(), atol=1e-12)
+        np.testing.assert_allclose(
+            np.take_along_axis(pairwise, i.numpy(), -1), d.numpy(), atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("engine", ENGINES)
@@ -93,7 +97,9 @@ def test_knn_fewer_valid_points_than_k(engine):
 
 
 def test_bad_inputs():
-    with pytest.raises(ValueError, match="neighbor_search: expected one of auto, kdtree, brute_force"):
+    with pytest.raises(
+        ValueError, match="neighbor_search: expected one of auto, kdtree, brute_force"
+    ):
         NearestNeighbors(torch.rand(1, 5, 3), method="octree")
     with pytest.raises(ValueError, match=r"points: expected a tensor of shape \(B, M, 3\)"):
         NearestNeighbors(torch.rand(5, 3))

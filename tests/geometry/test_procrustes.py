@@ -108,7 +108,9 @@ def test_reflection_is_corrected(dtype):
 
 def test_zero_weight_points_are_ignored_and_integer_weights_duplicate_points():
     src, dst, *_ = _similarity_problem((), 20, torch.float64, seed=7, noise=0.3)
-    garbage = torch.randn(5, 3, generator=torch.Generator().manual_seed(8), dtype=torch.float64) * 100
+    garbage = (
+        torch.randn(5, 3, generator=torch.Generator().manual_seed(8), dtype=torch.float64) * 100
+    )
     weights = torch.cat([torch.ones(20), torch.zeros(5)]).double()
     with_garbage = umeyama(torch.cat([src, garbage]), torch.cat([dst, -garbage]), weights)
     for a, b in zip(with_garbage, umeyama(src, dst)):
@@ -138,7 +140,8 @@ def test_gradcheck_and_finite_gradient_at_repeated_singular_values():
     # An isotropic set (a cube's corners) has a covariance proportional to I: three equal
     # singular values, where plain SVD backward divides by zero.
     cube = torch.tensor(
-        [[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)], dtype=torch.float64
+        [[x, y, z] for x in (-1.0, 1.0) for y in (-1.0, 1.0) for z in (-1.0, 1.0)],
+        dtype=torch.float64,
     )
     src = cube.clone().requires_grad_(True)
     dst = cube.clone().requires_grad_(True)
@@ -155,12 +158,18 @@ def test_mixed_dtypes_promote():
 
 def test_batched_validity_flags_only_the_degenerate_element():
     src, dst, *_ = _similarity_problem((3, 2), 12, torch.float64, seed=13)
-    src[1, 0] = torch.linspace(0, 1, 12, dtype=torch.float64)[:, None] * torch.tensor([1.0, 2.0, 3.0])
+    src[1, 0] = torch.linspace(0, 1, 12, dtype=torch.float64)[:, None] * torch.tensor(
+        [1.0, 2.0, 3.0]
+    )
     scale, R, t, valid = umeyama_with_validity(src, dst)
     expected = torch.ones(3, 2, dtype=torch.bool)
     expected[1, 0] = False
     assert torch.equal(valid, expected)
-    assert bool(torch.isnan(scale[1, 0])) and bool(torch.isnan(R[1, 0]).all()) and bool(torch.isnan(t[1, 0]).all())
+    assert (
+        bool(torch.isnan(scale[1, 0]))
+        and bool(torch.isnan(R[1, 0]).all())
+        and bool(torch.isnan(t[1, 0]).all())
+    )
     single = umeyama(src[2, 1], dst[2, 1])
     torch.testing.assert_close(R[2, 1], single[1])
     with pytest.raises(ValueError, match=r"src: .*collinear points at batch index \(1, 0\)"):
@@ -169,7 +178,9 @@ def test_batched_validity_flags_only_the_degenerate_element():
 
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_degenerate_sets_raise(dtype):
-    line = torch.linspace(-1.0, 2.0, 20, dtype=dtype)[:, None] * torch.tensor([0.3, -1.0, 2.0], dtype=dtype)
+    line = torch.linspace(-1.0, 2.0, 20, dtype=dtype)[:, None] * torch.tensor(
+        [0.3, -1.0, 2.0], dtype=dtype
+    )
     point = torch.tensor([0.4, 0.5, 1.5], dtype=dtype).expand(20, 3).clone()
     generic = torch.randn(20, 3, generator=torch.Generator().manual_seed(14), dtype=dtype)
     with pytest.raises(ValueError, match="src: .*collinear"):
@@ -190,7 +201,10 @@ def test_too_few_points_raise():
         umeyama(torch.randn(2, 3), torch.randn(2, 3))
     weights = torch.ones(4, 6)
     weights[2, 2:] = 0.0
-    with pytest.raises(ValueError, match=r"weights: expected at least 3 points with weight > 0, got 2 at batch index \(2,\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"weights: expected at least 3 points with weight > 0, got 2 at batch index \(2,\)",
+    ):
         umeyama(torch.randn(4, 6, 3), torch.randn(4, 6, 3), weights)
 
 

@@ -51,12 +51,17 @@ def test_recovers_pose_with_30_percent_gross_outliers_where_umeyama_does_not(dty
     assert bool((result.inliers | outliers).all())
     assert float((result.inliers & outliers).sum()) < 0.05 * float(outliers.sum())
     s_plain, R_plain, _ = umeyama(src, dst)
-    assert float(_degrees(R_plain, R).min()) > 0.5 or float(((s_plain.double() - scale) / scale).abs().min()) > 0.005
+    assert (
+        float(_degrees(R_plain, R).min()) > 0.5
+        or float(((s_plain.double() - scale) / scale).abs().min()) > 0.005
+    )
     assert float(_degrees(R_plain, R).median()) > 2.0
 
 
 def test_noisy_inliers_refit_is_accurate():
-    src, dst, scale, R, _, _ = _nocs_problem((8,), 2000, 0.4, seed=2, dtype=torch.float64, noise=0.002)
+    src, dst, scale, R, _, _ = _nocs_problem(
+        (8,), 2000, 0.4, seed=2, dtype=torch.float64, noise=0.002
+    )
     result = ransac_umeyama(src, dst, seed=3)
     assert bool(result.success.all())
     assert float(_degrees(result.R, R).max()) < 0.5
@@ -119,13 +124,17 @@ def test_adaptive_stop_follows_the_confidence_formula():
     assert int((result.iterations == expected).sum()) >= 29
     # With chunks the stop happens at the first chunk boundary past the requirement.
     chunked = ransac_umeyama(src, dst, seed=14, chunk_size=32)
-    assert bool((chunked.iterations % 32 == 0).all()) and int((chunked.iterations == 32).sum()) >= 30
+    assert (
+        bool((chunked.iterations % 32 == 0).all()) and int((chunked.iterations == 32).sum()) >= 30
+    )
 
 
 def test_clean_data_stops_after_one_chunk_and_hard_data_runs_to_the_cap():
     src, dst, *_ = _nocs_problem((3,), 400, 0.0, seed=15)
     assert torch.equal(ransac_umeyama(src, dst, seed=16).iterations, torch.full((3,), 32))
-    assert torch.equal(ransac_umeyama(src, dst, seed=16, chunk_size=1).iterations, torch.ones(3, dtype=torch.long))
+    assert torch.equal(
+        ransac_umeyama(src, dst, seed=16, chunk_size=1).iterations, torch.ones(3, dtype=torch.long)
+    )
     src, dst, *_ = _nocs_problem((3,), 400, 0.85, seed=17)
     result = ransac_umeyama(src, dst, seed=18, max_iterations=100)
     assert torch.equal(result.iterations, torch.full((3,), 100))
@@ -134,7 +143,9 @@ def test_clean_data_stops_after_one_chunk_and_hard_data_runs_to_the_cap():
 def test_easy_instances_stop_early_while_hard_ones_continue():
     src_easy, dst_easy, *_ = _nocs_problem((2,), 500, 0.0, seed=19)
     src_hard, dst_hard, *_ = _nocs_problem((2,), 500, 0.8, seed=20)
-    result = ransac_umeyama(torch.cat([src_easy, src_hard]), torch.cat([dst_easy, dst_hard]), seed=21)
+    result = ransac_umeyama(
+        torch.cat([src_easy, src_hard]), torch.cat([dst_easy, dst_hard]), seed=21
+    )
     assert result.iterations.tolist()[:2] == [32, 32]
     assert min(result.iterations.tolist()[2:]) > 32
 
@@ -205,7 +216,11 @@ def test_failures_are_reported_and_never_identity():
 def test_batched_leading_dimensions():
     src, dst, _, R, _, _ = _nocs_problem((2, 3), 300, 0.2, seed=30)
     result = ransac_umeyama(src, dst, seed=31)
-    assert result.scale.shape == (2, 3) and result.R.shape == (2, 3, 3, 3) and result.t.shape == (2, 3, 3)
+    assert (
+        result.scale.shape == (2, 3)
+        and result.R.shape == (2, 3, 3, 3)
+        and result.t.shape == (2, 3, 3)
+    )
     assert result.inliers.shape == (2, 3, 300) and result.success.shape == (2, 3)
     assert result.iterations.shape == (2, 3) and result.iterations.dtype == torch.long
     assert float(_degrees(result.R, R).max()) < 0.5

@@ -205,8 +205,12 @@ def test_rot9d_backward_under_autocast_stays_in_float32():
 
 
 def test_euler_gradient_equals_roma():
-    angles = torch.empty(2000, 3, dtype=torch.float64).uniform_(-4.0, 4.0, generator=torch.Generator().manual_seed(22))
-    weights = torch.randn(2000, 3, 3, generator=torch.Generator().manual_seed(23), dtype=torch.float64)
+    angles = torch.empty(2000, 3, dtype=torch.float64).uniform_(
+        -4.0, 4.0, generator=torch.Generator().manual_seed(22)
+    )
+    weights = torch.randn(
+        2000, 3, 3, generator=torch.Generator().manual_seed(23), dtype=torch.float64
+    )
     x = angles.clone().requires_grad_(True)
     (grad,) = torch.autograd.grad((to_matrix(x, "euler") * weights).sum(), x)
     y = angles.clone().requires_grad_(True)
@@ -253,7 +257,9 @@ def test_geodesic_distance_is_accurate_near_zero_and_pi(offset, near):
     R2 = torch.as_tensor((base * relative).as_matrix())
     result = geodesic_distance(R1, R2).numpy()
     np.testing.assert_allclose(result, angle, atol=1e-6, rtol=0)
-    np.testing.assert_allclose(result, (base.inv() * Rotation.from_matrix(R2.numpy())).magnitude(), atol=1e-6)
+    np.testing.assert_allclose(
+        result, (base.inv() * Rotation.from_matrix(R2.numpy())).magnitude(), atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-7, 1e-3, 1.0, math.pi - 1e-7, math.pi])
@@ -288,7 +294,9 @@ def test_rotation_angle_and_chordal_distance(dtype):
     R = _as_tensor(rotations, dtype)
     angle = rotation_angle(R)
     np.testing.assert_allclose(
-        angle.double().numpy(), Rotation.from_matrix(R.double().numpy()).magnitude(), atol=ATOL[dtype] * 5
+        angle.double().numpy(),
+        Rotation.from_matrix(R.double().numpy()).magnitude(),
+        atol=ATOL[dtype] * 5,
     )
     eye = torch.eye(3, dtype=dtype)
     chordal = chordal_distance(eye, R)
@@ -332,26 +340,36 @@ def test_convention_euler_is_extrinsic_xyz():
     R = to_matrix(torch.tensor([a, b, c], dtype=torch.float64), "euler")
 
     def elementary(axis: str, angle: float) -> torch.Tensor:
-        return torch.as_tensor(Rotation.from_rotvec(angle * np.eye(3)["xyz".index(axis)]).as_matrix())
+        return torch.as_tensor(
+            Rotation.from_rotvec(angle * np.eye(3)["xyz".index(axis)]).as_matrix()
+        )
 
     # Extrinsic x, then y, then z, about the fixed axes: R = Rz @ Ry @ Rx.
     torch.testing.assert_close(R, elementary("z", c) @ elementary("y", b) @ elementary("x", a))
     # A single angle rotates about its own axis: (0, 0, pi/2) maps x to y.
     Rz = to_matrix(torch.tensor([0.0, 0.0, math.pi / 2], dtype=torch.float64), "euler")
-    torch.testing.assert_close(Rz @ torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
-                               torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64))
+    torch.testing.assert_close(
+        Rz @ torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64),
+        torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64),
+    )
 
 
 def test_convention_quaternion_xyzw_and_canonical_sign():
     theta = 0.8
     R = to_matrix(torch.tensor([0.0, 0.0, theta], dtype=torch.float64), "axis_angle")
-    expected = torch.tensor([0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)], dtype=torch.float64)
+    expected = torch.tensor(
+        [0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)], dtype=torch.float64
+    )
     torch.testing.assert_close(from_matrix(R, "quaternion"), expected)
     torch.testing.assert_close(to_matrix(-expected, "quaternion"), R)
     # At pi (w = 0) the first non-zero of x, y, z is positive.
-    flips = torch.diag_embed(torch.tensor([[1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]]))
+    flips = torch.diag_embed(
+        torch.tensor([[1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]])
+    )
     torch.testing.assert_close(from_matrix(flips, "quaternion"), torch.eye(3, 4))
-    R_pi = to_matrix(torch.tensor([0.0, -math.pi / math.sqrt(2), math.pi / math.sqrt(2)]), "axis_angle")
+    R_pi = to_matrix(
+        torch.tensor([0.0, -math.pi / math.sqrt(2), math.pi / math.sqrt(2)]), "axis_angle"
+    )
     q = from_matrix(R_pi, "quaternion")
     assert float(q[1]) > 0 and abs(float(q[3])) < 1e-6
 

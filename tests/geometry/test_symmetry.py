@@ -48,7 +48,9 @@ def test_bop_round_trip_in_millimetres():
     out = json.loads(json.dumps(symmetry.to_bop()))  # plain JSON types
     np.testing.assert_allclose(out["symmetries_discrete"], info["symmetries_discrete"], atol=1e-9)
     assert out["symmetries_continuous"][0]["axis"] == [0.0, 0.0, 1.0]
-    np.testing.assert_allclose(out["symmetries_continuous"][0]["offset"], [1.5, -2.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(
+        out["symmetries_continuous"][0]["offset"], [1.5, -2.0, 0.0], atol=1e-9
+    )
     assert Symmetry.from_bop(out) == symmetry
 
 
@@ -60,7 +62,9 @@ def test_round_trip_equality_for_arbitrary_offsets():
         discrete = _rigid(np.pi * axis / np.linalg.norm(axis), rng.uniform(-0.1, 0.1, size=3))[None]
         symmetry = Symmetry.about_axis(axis, offset, discrete=discrete)
         assert Symmetry.from_bop(json.loads(json.dumps(symmetry.to_bop()))) == symmetry
-    assert Symmetry.about_axis((0, 1, 0)) != Symmetry.about_axis((0, 1, 0), offset=(0.0, 0.0, 0.001))
+    assert Symmetry.about_axis((0, 1, 0)) != Symmetry.about_axis(
+        (0, 1, 0), offset=(0.0, 0.0, 0.001)
+    )
     assert Symmetry.about_axis((0, 1, 0)) != Symmetry.none()
 
 
@@ -76,14 +80,29 @@ def test_kinds_axis_and_identity_removal():
 @pytest.mark.parametrize(
     ("make", "message"),
     [
-        (lambda: Symmetry.from_bop({"symmetries_discrete": [[1.0] * 15]}), r"symmetries_discrete\[0\]: expected 16"),
-        (lambda: Symmetry.from_bop({"symmetries_continuous": [{"offset": [0, 0, 0]}]}), "missing key 'axis'"),
-        (lambda: Symmetry(discrete=np.diag([2.0, 1.0, 1.0, 1.0])[None]), r"discrete\[0\]: the upper-left 3x3 block"),
-        (lambda: Symmetry(discrete=np.diag([-1.0, 1.0, 1.0, 1.0])[None]), r"discrete\[0\]: the upper-left 3x3 block"),
+        (
+            lambda: Symmetry.from_bop({"symmetries_discrete": [[1.0] * 15]}),
+            r"symmetries_discrete\[0\]: expected 16",
+        ),
+        (
+            lambda: Symmetry.from_bop({"symmetries_continuous": [{"offset": [0, 0, 0]}]}),
+            "missing key 'axis'",
+        ),
+        (
+            lambda: Symmetry(discrete=np.diag([2.0, 1.0, 1.0, 1.0])[None]),
+            r"discrete\[0\]: the upper-left 3x3 block",
+        ),
+        (
+            lambda: Symmetry(discrete=np.diag([-1.0, 1.0, 1.0, 1.0])[None]),
+            r"discrete\[0\]: the upper-left 3x3 block",
+        ),
         (lambda: Symmetry(discrete=np.full((1, 4, 4), np.nan)), r"discrete\[0\]: contains NaN"),
         (lambda: ContinuousAxis((0.0, 0.0, 0.0)), "axis: expected a non-zero"),
         (lambda: ContinuousAxis((0.0, 1.0)), "axis: expected 3 finite"),
-        (lambda: Symmetry(continuous=(ContinuousAxis((0, 1, 0)), ContinuousAxis((1, 0, 0)))), "at most one axis"),
+        (
+            lambda: Symmetry(continuous=(ContinuousAxis((0, 1, 0)), ContinuousAxis((1, 0, 0)))),
+            "at most one axis",
+        ),
         (lambda: Symmetry.none().transforms(0), "continuous_steps"),
         (lambda: stack_symmetries([]), "symmetries: expected at least one"),
     ],
@@ -108,7 +127,9 @@ def test_transforms_counts_and_identity_first():
         np.testing.assert_allclose(symmetry.transforms(12)[0], np.eye(4))
     # Rigid transforms, last row [0, 0, 0, 1].
     R = transforms[:, :3, :3]
-    np.testing.assert_allclose(R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        R @ R.transpose(0, 2, 1), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0)
     np.testing.assert_allclose(transforms[:, 3], np.broadcast_to([0, 0, 0, 1.0], (72, 4)))
 
@@ -144,18 +165,26 @@ def test_continuous_transforms_rotate_about_the_offset_axis():
         distance = np.linalg.norm(moved[:, None] - ring[None], axis=-1).min(1)
         assert distance.max() < 1e-12
     # The k-th transform turns by 2 pi k / 8 about +y.
-    np.testing.assert_allclose(transforms[1, :3, :3], Rotation.from_rotvec([0.0, np.pi / 4, 0.0]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        transforms[1, :3, :3], Rotation.from_rotvec([0.0, np.pi / 4, 0.0]).as_matrix(), atol=1e-12
+    )
 
 
 # ---------------------------------------------------------------- batching for losses
 
 
 def test_stack_symmetries_pads_with_identities():
-    symmetries = [Symmetry.none(), Symmetry(discrete=_box_group()), Symmetry.about_axis((0.0, 0.0, 3.0), discrete=FLIP_X[None])]
+    symmetries = [
+        Symmetry.none(),
+        Symmetry(discrete=_box_group()),
+        Symmetry.about_axis((0.0, 0.0, 3.0), discrete=FLIP_X[None]),
+    ]
     axis, rotations = stack_symmetries(symmetries, dtype=torch.float64)
     assert axis.shape == (3, 3) and rotations.shape == (3, 4, 3, 3)
     assert axis.dtype == rotations.dtype == torch.float64
-    torch.testing.assert_close(axis, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64))
+    torch.testing.assert_close(
+        axis, torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    )
     eye = torch.eye(3, dtype=torch.float64)
     torch.testing.assert_close(rotations[0], eye.expand(4, 3, 3))
     torch.testing.assert_close(rotations[1, 1:], torch.as_tensor(_box_group()[:, :3, :3]))
@@ -215,12 +244,18 @@ def test_closest_symmetric_rotation_equals_brute_force(symmetry):
 
 def test_closest_symmetric_rotation_mixed_batch_and_no_symmetry():
     R_est, R_gt = _random(3, seed=3), _random(3, seed=4)
-    symmetries = [Symmetry.none(), Symmetry.about_axis((0.0, 1.0, 0.0)), Symmetry(discrete=_box_group())]
+    symmetries = [
+        Symmetry.none(),
+        Symmetry.about_axis((0.0, 1.0, 0.0)),
+        Symmetry(discrete=_box_group()),
+    ]
     axis, rotations = stack_symmetries(symmetries, dtype=torch.float64)
     result = closest_symmetric_rotation(R_est, R_gt, axis, rotations)
     torch.testing.assert_close(result[0], R_gt[0])
     for b in (1, 2):
-        expected = closest_symmetric_rotation(R_est[b], R_gt[b], *stack_symmetries([symmetries[b]], dtype=torch.float64))
+        expected = closest_symmetric_rotation(
+            R_est[b], R_gt[b], *stack_symmetries([symmetries[b]], dtype=torch.float64)
+        )
         torch.testing.assert_close(result[b], expected[0])
     torch.testing.assert_close(closest_symmetric_rotation(R_est, R_gt), R_gt)
 
@@ -238,14 +273,17 @@ def test_non_unit_axis_is_normalised():
     R_est, R_gt = _random(8, seed=6), _random(8, seed=7)
     unit = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64).expand(8, 3)
     torch.testing.assert_close(
-        closest_symmetric_rotation(R_est, R_gt, 2.5 * unit), closest_symmetric_rotation(R_est, R_gt, unit)
+        closest_symmetric_rotation(R_est, R_gt, 2.5 * unit),
+        closest_symmetric_rotation(R_est, R_gt, unit),
     )
 
 
 def test_closest_symmetric_rotation_gradient_is_finite():
     R_est = _random(8, seed=8).requires_grad_(True)
     R_gt = _random(8, seed=9).requires_grad_(True)
-    axis, rotations = stack_symmetries([Symmetry.about_axis(discrete=FLIP_X[None])] * 8, dtype=torch.float64)
+    axis, rotations = stack_symmetries(
+        [Symmetry.about_axis(discrete=FLIP_X[None])] * 8, dtype=torch.float64
+    )
     target = closest_symmetric_rotation(R_est, R_gt, axis, rotations)
     ((R_est - target) ** 2).sum().backward()
     assert bool(torch.isfinite(R_est.grad).all()) and bool(torch.isfinite(R_gt.grad).all())

@@ -30,7 +30,7 @@ def test_mesh_folder_annotations_sit_next_to_the_meshes(tmp_path):
     index = json.loads(index_path.read_text())
     assert index["format"] == FORMAT_VERSION and index["seed"] == 3 and index["mu_grid"][0] == 0.2
     assert sorted(index["models"]) == ["obj_000003", "obj_000007"]
-    for name, entry in index["models"].items():
+    for entry in index["models"].values():
         grasps = Grasps.load(index_path.parent / entry["file"])
         assert len(grasps) == entry["count"] == 40 and grasps.labelled
         np.testing.assert_allclose(entry["success_rate"], grasps.success().mean(axis=0))

@@ -2,7 +2,13 @@ import pytest
 import torch
 from torchvision.models import resnet18
 
-from posenet.models.backbones import EncoderDecoder, ResNetEncoder, SmallEncoder, UNetDecoder, build_encoder
+from posenet.models.backbones import (
+    EncoderDecoder,
+    ResNetEncoder,
+    SmallEncoder,
+    UNetDecoder,
+    build_encoder,
+)
 
 
 @pytest.mark.parametrize("name", ["resnet18", "resnet34", "small"])
@@ -14,9 +20,13 @@ def test_encoder_pyramid_shapes(name):
         assert feature.shape == (2, channels, 64 // stride, 64 // stride)
 
 
-@pytest.mark.parametrize("encoder, stride", [("small", 1), ("small", 2), ("small", 4), ("resnet18", 4), ("resnet18", 2)])
+@pytest.mark.parametrize(
+    "encoder, stride", [("small", 1), ("small", 2), ("small", 4), ("resnet18", 4), ("resnet18", 2)]
+)
 def test_encoder_decoder_predicts_at_the_output_stride(encoder, stride):
-    network = EncoderDecoder(encoder, output_stride=stride, base_channels=8, levels=4, decoder_width=32)
+    network = EncoderDecoder(
+        encoder, output_stride=stride, base_channels=8, levels=4, decoder_width=32
+    )
     out = network(torch.zeros(1, 3, 64, 48))
     assert out.shape == (1, network.out_channels, 64 // stride, 48 // stride)
 
@@ -63,7 +73,9 @@ def test_a_stride_two_stem_halves_every_level():
     assert encoder.strides == (2, 4, 8, 16)
     features = encoder(torch.zeros(1, 3, 64, 64))
     assert [f.shape[-1] for f in features] == [32, 16, 8, 4]
-    network = EncoderDecoder("small", output_stride=2, base_channels=8, levels=4, decoder_width=16, stem_stride=2)
+    network = EncoderDecoder(
+        "small", output_stride=2, base_channels=8, levels=4, decoder_width=16, stem_stride=2
+    )
     assert network(torch.zeros(1, 3, 64, 64)).shape[-2:] == (32, 32)
     with pytest.raises(ValueError, match="stem_stride"):
         SmallEncoder(stem_stride=4)
@@ -74,9 +86,18 @@ def test_global_context_lets_every_output_pixel_see_the_whole_crop(global_contex
     """A change in one corner of the input reaches the opposite corner of the output only
     through the global context (the receptive field of a 3-level pyramid is smaller)."""
     torch.manual_seed(0)
-    network = EncoderDecoder(
-        "small", output_stride=1, base_channels=4, levels=3, decoder_width=8, global_context=global_context
-    ).double().eval()
+    network = (
+        EncoderDecoder(
+            "small",
+            output_stride=1,
+            base_channels=4,
+            levels=3,
+            decoder_width=8,
+            global_context=global_context,
+        )
+        .double()
+        .eval()
+    )
     image = torch.rand(1, 3, 128, 128, dtype=torch.float64)
     changed = image.clone()
     changed[..., :32] += 5.0  # the left quarter; the right quarter is 64 px away

@@ -18,7 +18,13 @@ DTYPES = [torch.float32, torch.float64]
 
 def _translations(count: int, dtype: torch.dtype) -> torch.Tensor:
     rng = np.random.default_rng(0)
-    t = np.column_stack([rng.uniform(-0.2, 0.2, count), rng.uniform(-0.15, 0.15, count), rng.uniform(0.4, 1.2, count)])
+    t = np.column_stack(
+        [
+            rng.uniform(-0.2, 0.2, count),
+            rng.uniform(-0.15, 0.15, count),
+            rng.uniform(0.4, 1.2, count),
+        ]
+    )
     return torch.as_tensor(t, dtype=dtype)
 
 
@@ -33,7 +39,11 @@ def test_site_offset_is_the_projection_offset_in_box_units(dtype):
     pixels, _ = cv2.projectPoints(t.double().numpy(), np.zeros(3), np.zeros(3), DEFAULT_K, None)
     expected = (pixels.reshape(-1, 2) - 300.0) / size.double().numpy()[:, None]
     np.testing.assert_allclose(site[:, :2].double().numpy(), expected, rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(site[:, 2].double().numpy(), t[:, 2].double().numpy() * size.double().numpy() / 64, rtol=1e-5)
+    np.testing.assert_allclose(
+        site[:, 2].double().numpy(),
+        t[:, 2].double().numpy() * size.double().numpy() / 64,
+        rtol=1e-5,
+    )
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -51,13 +61,17 @@ def test_site_depth_is_zoom_invariant():
     K = torch.as_tensor(DEFAULT_K)
     t = torch.tensor([[0.0, 0.0, 0.5], [0.0, 0.0, 1.0]], dtype=torch.float64)
     size = torch.tensor([120.0, 60.0], dtype=torch.float64)
-    site = translation_to_site(t, K, torch.tensor([[319.5, 239.5]] * 2, dtype=torch.float64), size, 64)
+    site = translation_to_site(
+        t, K, torch.tensor([[319.5, 239.5]] * 2, dtype=torch.float64), size, 64
+    )
     assert site[0, 2].item() == pytest.approx(site[1, 2].item())
 
 
 def test_site_rejects_points_behind_the_camera():
     with pytest.raises(ValueError, match="t_z > 0"):
-        translation_to_site(torch.tensor([[0.0, 0.0, -1.0]]), torch.eye(3), torch.zeros(1, 2), torch.ones(1), 64)
+        translation_to_site(
+            torch.tensor([[0.0, 0.0, -1.0]]), torch.eye(3), torch.zeros(1, 2), torch.ones(1), 64
+        )
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -66,13 +80,17 @@ def test_viewing_rotation_is_the_shortest_arc_to_the_ray(dtype):
     V = viewing_rotation(t)
     direction = t / t.norm(dim=-1, keepdim=True)
     torch.testing.assert_close(V[..., 2], direction, rtol=1e-5, atol=1e-6)
-    torch.testing.assert_close(torch.linalg.det(V), torch.ones(30, dtype=dtype), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(
+        torch.linalg.det(V), torch.ones(30, dtype=dtype), rtol=1e-5, atol=1e-5
+    )
     # Oracle: the angle of the shortest arc is the angle between z and the ray, about z x ray.
     rotvec = Rotation.from_matrix(V.double().numpy()).as_rotvec()
     angle = np.arccos(direction[:, 2].double().numpy())
     np.testing.assert_allclose(np.linalg.norm(rotvec, axis=1), angle, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(rotvec[:, 2], 0.0, atol=1e-6)
-    torch.testing.assert_close(viewing_rotation(torch.tensor([[0.0, 0.0, 2.0]], dtype=dtype))[0], torch.eye(3, dtype=dtype))
+    torch.testing.assert_close(
+        viewing_rotation(torch.tensor([[0.0, 0.0, 2.0]], dtype=dtype))[0], torch.eye(3, dtype=dtype)
+    )
 
 
 def test_allocentric_round_trip_and_identity_on_the_axis():
@@ -87,7 +105,9 @@ def test_allocentric_rotation_is_what_the_crop_sees():
     """Moving an object sideways while turning it with the viewing rotation leaves the
     directions of its points relative to the ray unchanged: the same allocentric rotation."""
     R_allo = torch.as_tensor(Rotation.from_euler("xyz", [0.3, -0.5, 1.0]).as_matrix())
-    points = torch.randn(40, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.05
+    points = (
+        torch.randn(40, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0)) * 0.05
+    )
     views = []
     for t in torch.tensor([[0.0, 0.0, 0.7], [0.25, -0.1, 0.6]], dtype=torch.float64):
         R = allocentric_to_egocentric(R_allo, t)
@@ -101,5 +121,8 @@ def test_gradients_are_finite():
     assert torch.autograd.gradcheck(viewing_rotation, (t,))
     K = torch.as_tensor(DEFAULT_K)
     site = torch.tensor([[0.1, -0.1, 0.9]], dtype=torch.float64, requires_grad=True)
-    center, size = torch.tensor([[300.0, 200.0]], dtype=torch.float64), torch.tensor([80.0], dtype=torch.float64)
+    center, size = (
+        torch.tensor([[300.0, 200.0]], dtype=torch.float64),
+        torch.tensor([80.0], dtype=torch.float64),
+    )
     assert torch.autograd.gradcheck(lambda s: site_to_translation(s, K, center, size, 64), (site,))

@@ -1,22 +1,28 @@
 import pytest
 import torch
+from training_setup import overfit_losses
 
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 from posenet.geometry.rotations import geodesic_distance
 from posenet.models.dense_coords import DenseCoords
-from training_setup import overfit_losses
 
 
 def _batch(scenes):
-    dataset = ObjectCropDataset(scenes, crop_size=32, label_stride=2, classes="object", model_points=32)
+    dataset = ObjectCropDataset(
+        scenes, crop_size=32, label_stride=2, classes="object", model_points=32
+    )
     return collate_crops([dataset[i] for i in range(len(dataset))])
 
 
 def _model(**options):
-    return DenseCoords(num_classes=2, encoder="small", base_channels=8, levels=4, decoder_width=32, **options)
+    return DenseCoords(
+        num_classes=2, encoder="small", base_channels=8, levels=4, decoder_width=32, **options
+    )
 
 
-@pytest.mark.parametrize("coordinates, shape", [("l1", (6, 3, 16, 16)), ("bins", (6, 3, 10, 16, 16))])
+@pytest.mark.parametrize(
+    "coordinates, shape", [("l1", (6, 3, 16, 16)), ("bins", (6, 3, 10, 16, 16))]
+)
 def test_outputs_of_the_crop_class(fake_scenes, coordinates, shape):
     model = _model(coordinates=coordinates, bins=10)
     batch = _batch(fake_scenes)
@@ -47,7 +53,9 @@ def test_extent_normalisation_hand_values(fake_scenes):
     torch.testing.assert_close(values[0, :, 0, 0], torch.full((3,), 0.5))
     torch.testing.assert_close(values[0, :, 0, 1], torch.full((3,), 1.0))
     # Candidate stacks (B, M, 3, H, W) broadcast the same way.
-    stacked = model.normalize(coords.unsqueeze(1).expand(1, 4, 3, 1, 2), {"center": center, "extents": extents})
+    stacked = model.normalize(
+        coords.unsqueeze(1).expand(1, 4, 3, 1, 2), {"center": center, "extents": extents}
+    )
     torch.testing.assert_close(stacked[:, 2], values)
 
 

@@ -8,7 +8,9 @@ SIZE = 16
 
 
 def _intrinsics(focal: float = 20.0, batch: int = 1, dtype=torch.float64) -> torch.Tensor:
-    K = torch.tensor([[focal, 0.0, (SIZE - 1) / 2], [0.0, focal, (SIZE - 1) / 2], [0.0, 0.0, 1.0]], dtype=dtype)
+    K = torch.tensor(
+        [[focal, 0.0, (SIZE - 1) / 2], [0.0, focal, (SIZE - 1) / 2], [0.0, 0.0, 1.0]], dtype=dtype
+    )
     return K.expand(batch, 3, 3).clone()
 
 

@@ -63,7 +63,9 @@ def test_rotation_losses_ignore_a_continuous_symmetry(kind):
     spin = torch.as_tensor(Rotation.from_euler("y", np.linspace(0.1, 6.0, 16)[:, None]).as_matrix())
     R_est = R_gt @ spin  # the same pose for an object symmetric about its y axis
     points = torch.randn(16, 50, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
-    axis, rotations = stack_symmetries([Symmetry.about_axis((0.0, 1.0, 0.0))] * 16, dtype=torch.float64)
+    axis, rotations = stack_symmetries(
+        [Symmetry.about_axis((0.0, 1.0, 0.0))] * 16, dtype=torch.float64
+    )
     symmetric = rotation_loss(kind, R_est, R_gt, points=points, axis=axis, rotations=rotations)
     plain = rotation_loss(kind, R_est, R_gt, points=points)
     assert symmetric.item() < 1e-6
@@ -89,7 +91,9 @@ def test_rotation_loss_gradients():
     assert torch.autograd.gradcheck(lambda R: chordal_loss(R, R_gt), (R_est,))
     assert torch.autograd.gradcheck(lambda R: point_matching_loss(R, R_gt, points), (R_est,))
     # The geodesic loss keeps a finite gradient for an estimate 1e-6 rad from the ground truth.
-    near = (R_gt @ torch.as_tensor(Rotation.from_rotvec([[1e-6, 0, 0]] * 4).as_matrix())).requires_grad_(True)
+    near = (
+        R_gt @ torch.as_tensor(Rotation.from_rotvec([[1e-6, 0, 0]] * 4).as_matrix())
+    ).requires_grad_(True)
     geodesic_loss(near, R_gt).backward()
     assert torch.isfinite(near.grad).all()
 
@@ -146,7 +150,9 @@ def test_coordinate_bin_candidates_match_cross_entropy():
     mask = torch.ones(2, 4, 4, dtype=torch.bool)
     losses = coordinate_loss_candidates(logits, target, mask, "bins")
     index = (target[:, 0] * bins).floor().long()
-    expected = torch.nn.functional.cross_entropy(logits.transpose(1, 2), index, reduction="none").mean((1, 2, 3))
+    expected = torch.nn.functional.cross_entropy(
+        logits.transpose(1, 2), index, reduction="none"
+    ).mean((1, 2, 3))
     torch.testing.assert_close(losses[:, 0], expected)
 
 
@@ -155,7 +161,9 @@ def test_coordinate_bin_loss_of_several_candidates_and_its_gradient_match_cross_
     a time), and the gradient of the cheapest candidate's loss is that of its cross-entropy."""
     generator = torch.Generator().manual_seed(4)
     bins, candidates = 8, 6
-    logits = torch.randn(2, 3, bins, 4, 4, generator=generator, dtype=torch.float64, requires_grad=True)
+    logits = torch.randn(
+        2, 3, bins, 4, 4, generator=generator, dtype=torch.float64, requires_grad=True
+    )
     targets = torch.rand(2, candidates, 3, 4, 4, generator=generator, dtype=torch.float64)
     mask = torch.rand(2, 4, 4, generator=generator) > 0.3
     losses = coordinate_loss_candidates(logits, targets, mask, "bins")
@@ -163,7 +171,9 @@ def test_coordinate_bin_loss_of_several_candidates_and_its_gradient_match_cross_
     expected = []
     for m in range(candidates):
         index = (targets[:, m] * bins).floor().long()
-        per_pixel = torch.nn.functional.cross_entropy(logits.transpose(1, 2), index, reduction="none").mean(1)
+        per_pixel = torch.nn.functional.cross_entropy(
+            logits.transpose(1, 2), index, reduction="none"
+        ).mean(1)
         expected.append((per_pixel * weight).sum((1, 2)) / weight.sum((1, 2)))
     expected = torch.stack(expected, dim=1)
     torch.testing.assert_close(losses, expected)
@@ -174,9 +184,18 @@ def test_coordinate_bin_loss_of_several_candidates_and_its_gradient_match_cross_
 
 def test_coordinate_loss_bad_input():
     with pytest.raises(ValueError, match="l1"):
-        coordinate_loss_candidates(torch.zeros(1, 3, 2, 2), torch.zeros(1, 1, 3, 2, 2), torch.ones(1, 2, 2, dtype=torch.bool), "l2")
+        coordinate_loss_candidates(
+            torch.zeros(1, 3, 2, 2),
+            torch.zeros(1, 1, 3, 2, 2),
+            torch.ones(1, 2, 2, dtype=torch.bool),
+            "l2",
+        )
     with pytest.raises(ValueError, match="prediction"):
-        coordinate_loss_candidates(torch.zeros(1, 3, 3, 3), torch.zeros(1, 1, 3, 2, 2), torch.ones(1, 2, 2, dtype=torch.bool))
+        coordinate_loss_candidates(
+            torch.zeros(1, 3, 3, 3),
+            torch.zeros(1, 1, 3, 2, 2),
+            torch.ones(1, 2, 2, dtype=torch.bool),
+        )
     with pytest.raises(ValueError, match="coords"):
         symmetric_coordinate_targets(torch.zeros(1, 2, 2, 2), torch.eye(4).expand(1, 1, 4, 4))
 

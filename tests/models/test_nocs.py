@@ -1,18 +1,20 @@
-import pytest
 import numpy as np
+import pytest
 import torch
 from scipy.spatial.transform import Rotation
+from training_setup import overfit_losses
 
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 from posenet.geometry.rotations import geodesic_distance
 from posenet.geometry.symmetry import Symmetry
 from posenet.models.losses import symmetric_coordinate_loss, symmetric_coordinate_targets
 from posenet.models.nocs import Nocs
-from training_setup import overfit_losses
 
 
 def _batch(scenes):
-    dataset = ObjectCropDataset(scenes, crop_size=32, label_stride=2, classes="category", model_points=32)
+    dataset = ObjectCropDataset(
+        scenes, crop_size=32, label_stride=2, classes="category", model_points=32
+    )
     return collate_crops([dataset[i] for i in range(len(dataset))])
 
 
@@ -22,7 +24,11 @@ def _model(**options):
 
 def test_defaults_are_those_of_nocs():
     model = Nocs()
-    assert model.hparams.num_classes == 6 and model.hparams.coordinates == "bins" and model.hparams.bins == 32
+    assert (
+        model.hparams.num_classes == 6
+        and model.hparams.coordinates == "bins"
+        and model.hparams.bins == 32
+    )
 
 
 def test_normalisation_matches_the_model_nocs_coordinates(fake_scenes):
@@ -33,7 +39,9 @@ def test_normalisation_matches_the_model_nocs_coordinates(fake_scenes):
         obj_id = int(batch["obj_id"][b])
         pixels = batch["coords"][b].permute(1, 2, 0)[batch["mask"][b]].double().numpy()
         expected = fake_scenes.models[obj_id].to_nocs(pixels)
-        np.testing.assert_allclose(normalized[b].permute(1, 2, 0)[batch["mask"][b]].numpy(), expected, atol=1e-5)
+        np.testing.assert_allclose(
+            normalized[b].permute(1, 2, 0)[batch["mask"][b]].numpy(), expected, atol=1e-5
+        )
 
 
 def test_symmetric_loss_is_blind_to_rotations_about_y():
@@ -46,12 +54,17 @@ def test_symmetric_loss_is_blind_to_rotations_about_y():
     rotated = torch.einsum("ij,bjhw->bihw", spin, coords)
     symmetric = torch.as_tensor(Symmetry.about_axis((0.0, 1.0, 0.0)).transforms(6))
     none = torch.as_tensor(Symmetry.none().transforms(6))
-    center, diagonal = torch.zeros(2, 3, dtype=torch.float64), torch.full((2,), 0.2, dtype=torch.float64)
+    center, diagonal = (
+        torch.zeros(2, 3, dtype=torch.float64),
+        torch.full((2,), 0.2, dtype=torch.float64),
+    )
     model = _model(coordinates="l1").double()
     batch = {"center": center, "diagonal": diagonal}
     prediction = model.normalize(rotated, batch)
     for transforms, expect_zero in ((symmetric, True), (none, False)):
-        targets = model.normalize(symmetric_coordinate_targets(coords, transforms.expand(2, -1, 4, 4)), batch)
+        targets = model.normalize(
+            symmetric_coordinate_targets(coords, transforms.expand(2, -1, 4, 4)), batch
+        )
         loss = symmetric_coordinate_loss(prediction, targets, mask, "l1").item()
         assert (loss < 1e-9) == expect_zero, loss
 
@@ -69,7 +82,9 @@ def test_exact_predictions_fit_the_nocs_similarity(fake_scenes):
     assert geodesic_distance(R, R_gt).max().item() < 1e-3
     torch.testing.assert_close(t, t_gt, atol=1e-4, rtol=0)
     # The NOCS pose's translation is the box centre in the camera: R c + t.
-    torch.testing.assert_close(t_gt, (batch["R"] @ batch["center"].unsqueeze(-1)).squeeze(-1) + batch["t"])
+    torch.testing.assert_close(
+        t_gt, (batch["R"] @ batch["center"].unsqueeze(-1)).squeeze(-1) + batch["t"]
+    )
 
 
 def test_overfits_a_fixed_batch_with_bins(fake_scenes):
@@ -86,9 +101,14 @@ def test_a_depth_input_model_needs_the_crop_points_and_uses_them(fake_scenes):
     batch = _batch(fake_scenes)
     with torch.no_grad():
         mask_logits, prediction = model.predict(batch)
-        moved = dict(batch, points=batch["points"] * torch.tensor([1.0, 1.0, 1.05]).view(1, 3, 1, 1))
+        moved = dict(
+            batch, points=batch["points"] * torch.tensor([1.0, 1.0, 1.05]).view(1, 3, 1, 1)
+        )
         _, other = model.predict(moved)
-    assert mask_logits.shape == batch["mask"].shape and prediction.shape[:2] == (batch["rgb"].shape[0], 3)
+    assert mask_logits.shape == batch["mask"].shape and prediction.shape[:2] == (
+        batch["rgb"].shape[0],
+        3,
+    )
     assert not torch.allclose(prediction, other)
     with pytest.raises(ValueError, match="points"):
         model(batch["rgb"], batch["class_index"])

@@ -44,7 +44,9 @@ def test_bad_names_and_lengths():
         build_scheduler(optimizer, "cosine", 10, warmup_steps=10)
 
 
-@pytest.mark.parametrize("name, reference", [("adam", torch.optim.Adam), ("adamw", torch.optim.AdamW)])
+@pytest.mark.parametrize(
+    "name, reference", [("adam", torch.optim.Adam), ("adamw", torch.optim.AdamW)]
+)
 def test_fused_optimizer_follows_torch_reference_loop(name, reference):
     # The fused kernel must take the same steps as torch's per-tensor loop (foreach=False).
     torch.manual_seed(0)
@@ -81,7 +83,9 @@ def test_resume_from_a_non_fused_checkpoint_keeps_the_fused_kernel():
     assert all(group["fused"] is None for group in plain.param_groups)
 
 
-@pytest.mark.parametrize("precision, fused", [("32-true", True), ("bf16-mixed", True), ("16-mixed", None)])
+@pytest.mark.parametrize(
+    "precision, fused", [("32-true", True), ("bf16-mixed", True), ("16-mixed", None)]
+)
 def test_fp16_mixed_precision_gets_the_unfused_optimizer(precision, fused):
     # GradScaler cannot clip the gradients of a fused optimizer, which unscales them itself.
     from types import SimpleNamespace

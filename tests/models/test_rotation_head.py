@@ -1,8 +1,7 @@
 import pytest
 import torch
 
-from posenet.geometry.rotations import REPRESENTATIONS
-from posenet.geometry.rotations import check_representation
+from posenet.geometry.rotations import REPRESENTATIONS, check_representation
 from posenet.models.rotation_head import RotationHead
 
 
@@ -22,7 +21,12 @@ def test_head_outputs_the_raw_vector_and_maps_it_to_rotations(representation):
 def test_head_layers():
     head = RotationHead(9, "rot6d", hidden=(128, 128, 128))
     linear = [m for m in head.mlp if isinstance(m, torch.nn.Linear)]
-    assert [(m.in_features, m.out_features) for m in linear] == [(9, 128), (128, 128), (128, 128), (128, 6)]
+    assert [(m.in_features, m.out_features) for m in linear] == [
+        (9, 128),
+        (128, 128),
+        (128, 128),
+        (128, 6),
+    ]
     assert sum(isinstance(m, torch.nn.LeakyReLU) for m in head.mlp) == 3
     assert len(RotationHead(4, "quaternion", hidden=()).mlp) == 1
 

@@ -34,7 +34,9 @@ def test_missing_depth_stays_missing_and_dropout_happens_only_at_edges():
 def test_same_seed_same_noise_and_bad_input():
     depth = np.full((10, 10), 1.0, np.float32)
     sensor = DepthSensorModel()
-    assert np.array_equal(sensor.apply(depth, np.random.default_rng(3)), sensor.apply(depth, np.random.default_rng(3)))
+    assert np.array_equal(
+        sensor.apply(depth, np.random.default_rng(3)), sensor.apply(depth, np.random.default_rng(3))
+    )
     with pytest.raises(ValueError, match="depth"):
         sensor.apply(np.full((4, 4), np.nan, np.float32), np.random.default_rng(0))
     with pytest.raises(ValueError, match="edge_dropout"):

@@ -25,7 +25,9 @@ def test_textures_tile_seamlessly_and_repeat_for_a_seed(kind):
         assert texture.shape == (64, 64, 3)
         # Across the wrap-around seam neighbouring texels differ no more than inside the tile.
         inner = max(np.abs(np.diff(texture, axis=0)).max(), np.abs(np.diff(texture, axis=1)).max())
-        seam = max(np.abs(texture[0] - texture[-1]).max(), np.abs(texture[:, 0] - texture[:, -1]).max())
+        seam = max(
+            np.abs(texture[0] - texture[-1]).max(), np.abs(texture[:, 0] - texture[:, -1]).max()
+        )
         assert seam <= inner + 1e-9
         again = procedural_texture(kind, np.random.default_rng(seed), size=64)
         assert np.array_equal(again, texture.astype(np.uint8))

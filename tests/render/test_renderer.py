@@ -20,14 +20,22 @@ def _model(mesh: trimesh.Trimesh, name: str = "m", obj_id: int = 1) -> ObjectMod
 
 
 def _scene(objects, table=None, background=None, size=SIZE, K_=K) -> SceneDescription:
-    return SceneDescription(K=K_, image_size=size, objects=objects, table=table, background=background,
-                            lights=[Light("directional", direction=np.array([0.0, 0.5, 1.0]))])
+    return SceneDescription(
+        K=K_,
+        image_size=size,
+        objects=objects,
+        table=table,
+        background=background,
+        lights=[Light("directional", direction=np.array([0.0, 0.5, 1.0]))],
+    )
 
 
 def test_label_depth_is_the_plane_at_opencv_pixel_centres():
     # A tilted square whose depth varies across the image: a half-pixel offset would show as a
     # depth error of |dz/du| / 2, here about 1 mm.
-    plane = trimesh.Trimesh(vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], faces=[[0, 1, 2], [0, 2, 3]])
+    plane = trimesh.Trimesh(
+        vertices=[[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], faces=[[0, 1, 2], [0, 2, 3]]
+    )
     tilt = trimesh.transformations.rotation_matrix(np.deg2rad(35), [0, 1, 0])[:3, :3]
     # Face the camera: the square's normal +z must point toward -z (the camera).
     R = tilt @ np.diag([1.0, -1.0, -1.0])
@@ -35,7 +43,9 @@ def test_label_depth_is_the_plane_at_opencv_pixel_centres():
     render = shared_renderer().render_labels(_scene([PlacedObject(_model(plane), R, t, 1)]))
     n = R[:, 2]
     v, u = np.mgrid[0 : SIZE[0], 0 : SIZE[1]]
-    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, dtype=float)], -1)
+    rays = np.stack(
+        [(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, dtype=float)], -1
+    )
     expected = (n @ t) / (rays @ n)
     assert np.all(render.instance_map == 1)
     np.testing.assert_allclose(render.depth, expected, atol=2e-5)
@@ -44,15 +54,21 @@ def test_label_depth_is_the_plane_at_opencv_pixel_centres():
 def test_small_sphere_projects_where_cv2_projects_its_centre():
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.02)
     centre = np.array([0.07, -0.03, 0.8])
-    render = shared_renderer().render_labels(_scene([PlacedObject(_model(sphere), np.eye(3), centre, 1)]))
+    render = shared_renderer().render_labels(
+        _scene([PlacedObject(_model(sphere), np.eye(3), centre, 1)])
+    )
     v, u = np.nonzero(render.instance_map == 1)
     projected, _ = cv2.projectPoints(centre[None], np.zeros(3), np.zeros(3), K, None)
     np.testing.assert_allclose([u.mean(), v.mean()], projected.reshape(2), atol=0.15)
 
 
 def _two_boxes():
-    front = PlacedObject(_model(trimesh.creation.box((0.1, 0.1, 0.1)), "front"), np.eye(3), [0.0, 0.0, 0.7], 1)
-    back = PlacedObject(_model(trimesh.creation.box((0.2, 0.2, 0.1)), "back", 2), np.eye(3), [0.05, 0.0, 1.0], 2)
+    front = PlacedObject(
+        _model(trimesh.creation.box((0.1, 0.1, 0.1)), "front"), np.eye(3), [0.0, 0.0, 0.7], 1
+    )
+    back = PlacedObject(
+        _model(trimesh.creation.box((0.2, 0.2, 0.1)), "back", 2), np.eye(3), [0.05, 0.0, 1.0], 2
+    )
     return front, back
 
 
@@ -81,13 +97,17 @@ def test_distractors_and_table_occlude_with_depth_but_mask_zero():
     assert hidden.any()
     np.testing.assert_allclose(render.depth[hidden], 0.65, atol=1e-4)  # the distractor's front face
     assert np.all(render.depth > 0)  # the table fills the rest
-    np.testing.assert_allclose(render.depth[~render.amodal[0] & (render.depth > 1.2)], 1.3, atol=1e-4)
+    np.testing.assert_allclose(
+        render.depth[~render.amodal[0] & (render.depth > 1.2)], 1.3, atol=1e-4
+    )
 
 
 def test_open_mesh_is_drawn_from_both_sides():
     # A single square whose normal points away from the camera: culled by a one-sided renderer.
-    square = trimesh.Trimesh(vertices=[[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]],
-                             faces=[[0, 1, 2], [0, 2, 3]])
+    square = trimesh.Trimesh(
+        vertices=[[-0.1, -0.1, 0], [0.1, -0.1, 0], [0.1, 0.1, 0], [-0.1, 0.1, 0]],
+        faces=[[0, 1, 2], [0, 2, 3]],
+    )
     assert not square.is_volume and square.face_normals[0, 2] > 0
     scene = _scene([PlacedObject(_model(square), np.eye(3), [0.0, 0.0, 0.8], 1)])
     render = shared_renderer().render_labels(scene)
@@ -109,7 +129,9 @@ def test_rgb_shows_the_background_where_nothing_is_drawn():
     labels = renderer.render_labels(scene)
     empty = cv2.erode((labels.depth == 0).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     assert np.array_equal(rgb[empty], background[empty])
-    inside = cv2.erode((labels.instance_map == 1).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    inside = cv2.erode(
+        (labels.instance_map == 1).astype(np.uint8), np.ones((3, 3), np.uint8)
+    ).astype(bool)
     assert np.any(rgb[inside] != background[inside])
 
 
@@ -118,8 +140,13 @@ def test_textured_material_renders_and_labels_do_not_depend_on_appearance():
     texture = np.zeros((16, 16, 3), np.uint8)
     texture[:8] = 255  # one black and one white band per tile
     # Tiles of 10 cm: 15 pixels per band on the box's front face at 1 m.
-    textured = PlacedObject(back.model, back.R, back.t, 2,
-                            SurfaceMaterial(texture=texture, texture_scale=10.0, roughness=1.0))
+    textured = PlacedObject(
+        back.model,
+        back.R,
+        back.t,
+        2,
+        SurfaceMaterial(texture=texture, texture_scale=10.0, roughness=1.0),
+    )
     renderer = shared_renderer()
     plain = renderer.render_labels(_scene([front, back]))
     fancy_scene = _scene([front, textured])
@@ -164,7 +191,9 @@ def test_crease_normals_are_sharp_on_boxes_and_smooth_on_spheres():
     positions, normals, faces = crease_normals(box.vertices, box.faces)
     assert len(positions) == 24  # 8 corners x 3 faces
     np.testing.assert_allclose(positions[faces], box.vertices[box.faces])
-    np.testing.assert_allclose(normals[faces], np.repeat(box.face_normals[:, None], 3, axis=1), atol=1e-12)
+    np.testing.assert_allclose(
+        normals[faces], np.repeat(box.face_normals[:, None], 3, axis=1), atol=1e-12
+    )
     sphere = trimesh.creation.icosphere(subdivisions=3)
     positions, normals, faces = crease_normals(sphere.vertices, sphere.faces)
     assert len(positions) == len(sphere.vertices)  # no crease: nothing split
@@ -182,7 +211,9 @@ def test_results_do_not_depend_on_what_was_drawn_before():
     # The renderer keeps meshes uploaded between images: hidden ones must not show, and a
     # scene must render the same whatever came before it.
     front, back = _two_boxes()
-    sphere = PlacedObject(_model(trimesh.creation.icosphere(radius=0.05), "sphere", 3), np.eye(3), [0.0, 0.0, 0.6], 1)
+    sphere = PlacedObject(
+        _model(trimesh.creation.icosphere(radius=0.05), "sphere", 3), np.eye(3), [0.0, 0.0, 0.6], 1
+    )
     renderer = shared_renderer()
     first_labels = renderer.render_labels(_scene([front, back]))
     first_rgb = renderer.render_rgb(_scene([front, back]))
@@ -207,8 +238,10 @@ def test_edge_antialiasing_matches_multisampling_away_from_edges():
     edges = renderer.render_rgb(scene, antialiasing="edges", labels=labels)
     ids = labels.instance_map
     near = np.zeros(SIZE, np.uint8)
-    for a, b in (((slice(None), slice(1, None)), (slice(None), slice(0, -1))),
-                 ((slice(1, None), slice(None)), (slice(0, -1), slice(None)))):
+    for a, b in (
+        ((slice(None), slice(1, None)), (slice(None), slice(0, -1))),
+        ((slice(1, None), slice(None)), (slice(0, -1), slice(None))),
+    ):
         step = ids[a] != ids[b]
         near[a] |= step
         near[b] |= step

@@ -81,12 +81,16 @@ def test_rectangle_overlap_matches_point_sampling():
             model = ObjectModel("b", 1, trimesh.creation.box(rng.uniform(0.05, 0.3, size=3)))
             rects.append((_footprint(model, yaw, *rng.uniform(-0.2, 0.2, size=2)), yaw))
         (a, _), (b, _) = rects
-        grid = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1).reshape(-1, 2)
+        grid = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1).reshape(
+            -1, 2
+        )
 
-        def corners(r):
+        def corners(r, grid=grid):
             cx, cz, hx, hz, c, s = r
             local = grid * [hx, hz]
-            return np.stack([cx + c * local[:, 0] + s * local[:, 1], cz - s * local[:, 0] + c * local[:, 1]], 1)
+            return np.stack(
+                [cx + c * local[:, 0] + s * local[:, 1], cz - s * local[:, 0] + c * local[:, 1]], 1
+            )
 
         def inside(points, r):
             cx, cz, hx, hz, c, s = r
@@ -132,4 +136,6 @@ def test_config_errors_name_the_key(models):
     with pytest.raises(ValueError, match="min_visible_fraction"):
         SceneSamplerConfig(min_visible_fraction=1.5)
     with pytest.raises(ValueError, match="models"):
-        sample_scene([], SceneSamplerConfig(), RandomizationConfig(), K, SIZE, np.random.default_rng(0))
+        sample_scene(
+            [], SceneSamplerConfig(), RandomizationConfig(), K, SIZE, np.random.default_rng(0)
+        )

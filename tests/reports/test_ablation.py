@@ -21,10 +21,19 @@ from posenet.reports.run_files import load_test_errors, save_test_errors
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
-def _fake_run(directory: Path, representation: str, seed: int, errors_deg, name="rotation_sanity", loss="chordal"):
+def _fake_run(
+    directory: Path,
+    representation: str,
+    seed: int,
+    errors_deg,
+    name="rotation_sanity",
+    loss="chordal",
+):
     directory.mkdir(parents=True)
     OmegaConf.save(
-        OmegaConf.create({"name": name, "seed": seed, "model": {"rotation": representation, "loss": loss}}),
+        OmegaConf.create(
+            {"name": name, "seed": seed, "model": {"rotation": representation, "loss": loss}}
+        ),
         directory / "config.yaml",
     )
     errors = np.deg2rad(np.asarray(errors_deg, dtype=np.float64))
@@ -116,16 +125,28 @@ def test_real_miniature_sweep_gives_one_row_per_representation(tmp_path):
     """A real multirun of train.py (a few steps per run), then the report's command line on it."""
     sweep = tmp_path / "sweep"
     command = [
-        sys.executable, "train.py", "-m", "experiment=rotation_sanity", "debug=smoke",
-        "model.rotation=euler,rot9d", "seed=0,1", "trainer.max_steps=3", "data.test_size=300",
-        "~callbacks.progress_bar", "~callbacks.lr_monitor", f"hydra.sweep.dir={sweep}",
+        sys.executable,
+        "train.py",
+        "-m",
+        "experiment=rotation_sanity",
+        "debug=smoke",
+        "model.rotation=euler,rot9d",
+        "seed=0,1",
+        "trainer.max_steps=3",
+        "data.test_size=300",
+        "~callbacks.progress_bar",
+        "~callbacks.lr_monitor",
+        f"hydra.sweep.dir={sweep}",
     ]
     done = subprocess.run(command, cwd=REPO_ROOT, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.count("checkpoint: ") == 4
     assert main([str(sweep)]) == 0  # python -m posenet.reports.ablation <sweep>
     payload = json.loads((sweep / "summary.json").read_text())
-    assert [(row["representation"], row["seeds"]) for row in payload["rows"]] == [("euler", [0, 1]), ("rot9d", [0, 1])]
+    assert [(row["representation"], row["seeds"]) for row in payload["rows"]] == [
+        ("euler", [0, 1]),
+        ("rot9d", [0, 1]),
+    ]
     assert {Path(run["path"]).name for run in payload["runs"]} == {"0", "1", "2", "3"}
     for run in payload["runs"]:
         config = OmegaConf.load(Path(run["path"]) / "config.yaml")
@@ -135,6 +156,8 @@ def test_real_miniature_sweep_gives_one_row_per_representation(tmp_path):
         assert run["max"] == pytest.approx(np.rad2deg(errors.max()))
     row = payload["rows"][0]
     maxima = [run["max"] for run in payload["runs"] if run["representation"] == "euler"]
-    assert row["max_mean"] == pytest.approx(np.mean(maxima)) and row["max_std"] == pytest.approx(np.std(maxima, ddof=1))
+    assert row["max_mean"] == pytest.approx(np.mean(maxima)) and row["max_std"] == pytest.approx(
+        np.std(maxima, ddof=1)
+    )
     assert payload["test_samples"] == 300 and payload["experiment"] == "rotation_sanity"
     assert "Runs read (4)" in (sweep / "summary.md").read_text()

@@ -128,6 +128,7 @@ def test_instance_table_shows_bops_ar_only_with_vsd():
     assert "| AR_VSD % | 50.0 |" in table and "| AR (VSD, MSSD, MSPD; BOP) % | 83.3 |" in table
     assert "| AR (MSSD, MSPD; no VSD) % | 100.0 |" in table
 
+
 def test_category_report_prints_both_modes(tmp_path):
     _, image, estimate = _images_and_estimates()
     estimate = ObjectEstimate(
