@@ -7,19 +7,166 @@
 Each run writes to its own directory (configs/hydra): ``config.yaml`` (the resolved
 configuration), the logs, ``checkpoints/last.ckpt`` and, for the rotation experiments,
 ``test_errors.npz``. A configured dataset that is missing is generated first by the data module's
-``prepare_data`` (configs/data); ``ckpt_path`` resumes a run where it stopped.
+``prepare_data`` (configs/data); ``ckpt_path`` resumes a run where it stopped, exactly: the
+training sampler's position and the random states are in the checkpoint, so the resumed run
+gives the losses and weights the uninterrupted run gives.
+
+Exit status of ``python train.py``: 0 when the run finished; 2 for a refused option or file (one
+line on stderr naming it, checked before anything is written or generated); 143 when stopped by
+SIGTERM and 130 when stopped by SIGINT (Ctrl-C), after ``checkpoints/last.ckpt`` was written.
 """
 
 from __future__ import annotations
 
+import logging
+import random
+import signal
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import hydra
 from hydra.errors import InstantiationException
+from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.utilities import rank_zero_only
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+
+class TrainingInterrupted(Exception):
+    """The run was stopped by a signal; Lightning wrote ``last.ckpt`` before it stopped.
+
+    Attributes:
+        signal: ``signal.SIGTERM`` or ``signal.SIGINT``.
+        step: the optimisation steps done.
+        checkpoint: the run's ``last.ckpt`` ("" when none was written).
+    """
+
+    def __init__(self, signum: signal.Signals, step: int, checkpoint: str) -> None:
+        resume = f"; resume with ckpt_path={checkpoint}" if checkpoint else ""
+        super().__init__(f"stopped by {signum.name} at step {step}{resume}")
+        self.signal = signum
+        self.step = step
+        self.checkpoint = checkpoint
+
+
+class _RandomStates(Callback):
+    """Keeps the main process's torch (CPU and CUDA), numpy and Python random states in every
+    checkpoint and restores them when the resumed run starts training.
+
+    Restored in ``on_train_start``, after the training loader's iterator is made (making one
+    draws from torch's generator), so the next batch sees the state the interrupted run had after
+    its last saved batch. numpy's state is stored as plain lists: checkpoints load with
+    ``torch.load(weights_only=True)``.
+    """
+
+    def __init__(self) -> None:
+        self._restored: dict[str, Any] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        import numpy as np
+        import torch
+
+        name, keys, position, has_gauss, gauss = np.random.get_state()
+        states = {
+            "torch": torch.get_rng_state(),
+            "numpy": [name, keys.tolist(), int(position), int(has_gauss), float(gauss)],
+            "python": random.getstate(),
+        }
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            states["cuda"] = torch.cuda.get_rng_state_all()
+        return states
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._restored = dict(state_dict) if state_dict else None
+
+    def on_train_start(self, trainer: Any, pl_module: Any) -> None:
+        import numpy as np
+        import torch
+
+        states, self._restored = self._restored, None
+        if states is None:
+            return
+        torch.set_rng_state(states["torch"])
+        name, keys, position, has_gauss, gauss = states["numpy"]
+        np.random.set_state((name, np.asarray(keys, dtype=np.uint32), position, has_gauss, gauss))
+        random.setstate(tuple(v if not isinstance(v, list) else tuple(v) for v in states["python"]))
+        if "cuda" in states and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(states["cuda"])
+
+
+_ABSENT = object()
+
+
+def _check_integer(cfg: DictConfig, key: str, minimum: int, allowed: tuple = ()) -> None:
+    """Refuse option ``key`` unless it is an integer >= ``minimum`` or one of ``allowed``
+    (None is null); a configuration without the key (another data module) passes."""
+    value = OmegaConf.select(cfg, key, default=_ABSENT)
+    if value is _ABSENT:
+        return
+    integer = isinstance(value, int) and not isinstance(value, bool)
+    if (integer and value >= minimum) or any(
+        value is a if a is None else integer and value == a for a in allowed
+    ):
+        return
+    wanted = [f"an integer >= {minimum}", *("null" if a is None else str(a) for a in allowed)]
+    raise ValueError(f"{key}: expected {' or '.join(wanted)}, got {value!r}")
+
+
+def _check_options(cfg: DictConfig) -> None:
+    """Refuse bad options before anything is written or generated, naming the option.
+
+    Checks the numbers that torch and Lightning would otherwise refuse late, or with messages that
+    name none of our options, and that ``ckpt_path`` is a readable Lightning checkpoint.
+    """
+    from posenet.models.checkpointing import read_checkpoint
+
+    _check_integer(cfg, "seed", 0)
+    if cfg.seed > 2**32 - 1:
+        # The range of the seeds of numpy and Lightning's seed_everything.
+        raise ValueError(f"seed: expected an integer < 2**32, got {cfg.seed}")
+    _check_integer(cfg, "torch_threads", 1, allowed=(None, 0))
+    # max_steps=-1 is Lightning's "no step limit" (the run then ends at trainer.max_epochs).
+    _check_integer(cfg, "trainer.max_steps", 1, allowed=(-1,))
+    _check_integer(cfg, "data.batch_size", 1)
+    _check_integer(cfg, "data.eval_batch_size", 1)
+    _check_integer(cfg, "data.num_workers", 0)
+    _check_integer(cfg, "data.epoch_size", 1, allowed=(None,))
+    ckpt_path = cfg.get("ckpt_path")
+    if ckpt_path is not None:
+        if not Path(ckpt_path).is_file():
+            raise ValueError(f"ckpt_path: no checkpoint at {ckpt_path}")
+        read_checkpoint(ckpt_path)
+
+
+def _run_stage(trainer: Any, stage: str, **kwargs: Any) -> None:
+    """``trainer.fit`` or ``trainer.test``; a stop by a signal raises TrainingInterrupted."""
+    from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+    try:
+        getattr(trainer, stage)(**kwargs)
+    except SystemExit as stop:
+        # Lightning ends a run on SIGTERM with SIGTERMException, a SystemExit of status 0, and on
+        # Ctrl-C with sys.exit(1) in its KeyboardInterrupt handler, each after its exception
+        # hooks wrote last.ckpt: a script chaining runs would take the first for a success.
+        if isinstance(stop, SIGTERMException):
+            signum = signal.SIGTERM
+        elif isinstance(stop.__context__, KeyboardInterrupt):
+            signum = signal.SIGINT
+        else:
+            raise
+        raise _interrupted(trainer, signum) from None
+    if trainer.received_sigterm:
+        # A SIGTERM during validation, the last step or testing lets Lightning finish the stage.
+        raise _interrupted(trainer, signal.SIGTERM)
+
+
+def _interrupted(trainer: Any, signum: signal.Signals) -> TrainingInterrupted:
+    callback = trainer.checkpoint_callback
+    checkpoint = callback.last_model_path if callback is not None else ""
+    return TrainingInterrupted(signum, trainer.global_step, checkpoint or "")
 
 
 def _instantiate(node: DictConfig, **kwargs: Any) -> Any:
@@ -44,9 +191,15 @@ def _instantiate_group(group: DictConfig | None) -> list[Any]:
 
 @rank_zero_only
 def _save_config(cfg: DictConfig, output_dir: Path) -> None:
-    from posenet.reports.run_files import CONFIG_FILE, save_run_config
+    """Claim the run directory: write config.yaml there, refusing a directory that holds
+    another run's files unless this run resumes that run (``ckpt_path`` inside it)."""
+    from posenet.run_files import claim_run_directory
 
-    save_run_config(cfg, output_dir / CONFIG_FILE)
+    ckpt_path = cfg.get("ckpt_path")
+    resuming = ckpt_path is not None and Path(ckpt_path).resolve().is_relative_to(
+        output_dir.resolve()
+    )
+    claim_run_directory(cfg, output_dir, resuming=resuming)
 
 
 def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
@@ -66,9 +219,10 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
     import torch
     from lightning.pytorch.callbacks import LearningRateMonitor
 
+    from posenet.models.checkpointing import RunRecord
+
+    _check_options(cfg)
     ckpt_path = cfg.get("ckpt_path")
-    if ckpt_path is not None and not Path(ckpt_path).is_file():
-        raise ValueError(f"ckpt_path: no checkpoint at {ckpt_path}")
     pl.seed_everything(cfg.seed, workers=True)
     if cfg.get("torch_threads"):
         torch.set_num_threads(int(cfg.torch_threads))
@@ -79,7 +233,13 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
     # The model first: a wrong representation or loss fails before any data is generated.
     model = _instantiate(cfg.model)
     datamodule = _instantiate(cfg.data)
-    callbacks = [*_instantiate_group(cfg.get("callbacks")), *extra_callbacks]
+    # RunRecord is not optional: evaluation reads the model class and class mapping it writes.
+    callbacks = [
+        *_instantiate_group(cfg.get("callbacks")),
+        RunRecord(),
+        _RandomStates(),
+        *extra_callbacks,
+    ]
     loggers = _instantiate_group(cfg.get("logger"))
     if not loggers:
         # Lightning refuses a learning-rate monitor without a logger to write to.
@@ -88,10 +248,10 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
 
     metrics: dict[str, float] = {}
     if cfg.train:
-        trainer.fit(model, datamodule=datamodule, ckpt_path=ckpt_path)
+        _run_stage(trainer, "fit", model=model, datamodule=datamodule, ckpt_path=ckpt_path)
         metrics.update({name: float(value) for name, value in trainer.callback_metrics.items()})
     if cfg.test:
-        trainer.test(model, datamodule=datamodule)
+        _run_stage(trainer, "test", model=model, datamodule=datamodule)
         metrics.update({name: float(value) for name, value in trainer.callback_metrics.items()})
     checkpoint = trainer.checkpoint_callback.last_model_path if trainer.checkpoint_callback else ""
     if checkpoint:
@@ -110,9 +270,21 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
 
 @hydra.main(config_path="configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    """Hydra entry point."""
-    train(cfg)
+    """Hydra entry point: exit status 2 for a refusal, 128 + the signal for a stop by one."""
+    try:
+        train(cfg)
+    except ValueError as error:
+        # A refusal names the option or file; the traceback of where it was found adds nothing.
+        print(f"train.py: {error}", file=sys.stderr)
+        sys.exit(2)
+    except TrainingInterrupted as stop:
+        log.error("train.py: %s", stop)
+        sys.exit(128 + int(stop.signal))
 
 
 if __name__ == "__main__":
+    from posenet.run_files import register_run_name_resolver
+
+    # Before Hydra names the run directory: configs/hydra/default.yaml uses ${pid:}.
+    register_run_name_resolver()
     main()

@@ -16,7 +16,7 @@ not reached.
 ``--summarize a.json b.json ...`` prints one markdown table of finished curves (how
 docs/results/learning.md is made from the committed curves).
 
-Writes ``benchmarks/results/learning_<name>.json`` (the curve, the configuration overrides, the
+Writes ``docs/results/learning/learning_<name>.json`` (the curve, the configuration overrides, the
 commit, the machine and the load) and ``learning_<name>.png`` (metric against minutes, a line
 per class), and prints the table. Training time is only comparable between runs on a quiet
 machine: the load average at the start and the end is recorded with the curve. Runs that share
@@ -42,9 +42,16 @@ import lightning.pytorch as pl
 import torch
 from lightning.pytorch.utilities import move_data_to_device
 
-from benchmarks.harness import RESULTS_DIR, write_report
+from benchmarks.harness import RESULTS_DIR, SCRATCH_DIR, write_report
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+# Curves are committed beside their write-up (docs/results/learning.md), or go where
+# POSENET_BENCHMARK_RESULTS sends every benchmark's results (benchmarks.run --quick).
+LEARNING_DIR = (
+    RESULTS_DIR
+    if "POSENET_BENCHMARK_RESULTS" in os.environ
+    else REPO_ROOT / "docs" / "results" / "learning"
+)
 THRESHOLDS = ((5.0, 5.0), (10.0, 5.0), (10.0, 10.0))
 """(degrees, centimetres) pairs of the accuracies on each curve."""
 
@@ -325,9 +332,11 @@ def main(argv: list[str] | None = None) -> None:
     from omegaconf import open_dict
 
     sys.path.insert(0, str(REPO_ROOT))
+    from posenet.run_files import unique_run_name
     from train import train
 
-    output_dir = RESULTS_DIR / "learning_runs" / args.name
+    # One directory per run: a curve trained again under its name does not reuse the last one.
+    output_dir = SCRATCH_DIR / "learning_runs" / args.name / unique_run_name()
     overrides = [
         f"paths.root_dir={REPO_ROOT}",
         f"paths.output_dir={output_dir}",
@@ -397,13 +406,14 @@ def _write_curve(
                     s["count"],
                 ]
             )
-    plot = RESULTS_DIR / f"learning_{name}.png"
+    plot = LEARNING_DIR / f"learning_{name}.png"
     _plot(curve, plot, name)
     step_time = curve[-1]["minutes"] * 60.0 / max(1, curve[-1]["step"])
     write_report(
         f"learning_{name}",
         columns,
         rows,
+        directory=LEARNING_DIR,
         overrides=overrides,
         curve=curve,
         seconds_per_step=step_time if math.isfinite(step_time) else None,

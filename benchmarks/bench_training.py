@@ -15,6 +15,11 @@ composes it; its dataset is generated with ``--scenes`` scenes under data/bench/
   processes, the experiment's augmentation), timing how long each ``next(loader)`` blocks; the
   share is that time over the total. A share near 0 means the loader keeps up with the model.
 
+- framework: the same ``--steps`` through Lightning's ``Trainer.fit`` with the experiment's
+  trainer settings (logger, checkpoints, progress bar and validation off), the median time
+  between the ends of successive steps, beside the bare loop's time per step (data wait
+  included): their ratio is what the framework around the step costs.
+
 Each figure is measured on every device of ``--devices`` the machine has (CUDA when present,
 the CPU rows in the same run); on a GPU the batch is copied to the device inside the timed step.
 """
@@ -23,12 +28,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
+from lightning.pytorch.callbacks import Callback
 
 from benchmarks.harness import (
     add_run_options,
@@ -77,6 +84,39 @@ def _step_function(model: torch.nn.Module, batch: dict, device: torch.device) ->
         optimizer.step()
 
     return step, optimizer
+
+
+class _StepClock(Callback):
+    """The time at the end of every training step."""
+
+    def __init__(self) -> None:
+        self.ends: list[float] = []
+
+    def on_train_batch_end(self, *args, **kwargs) -> None:
+        self.ends.append(time.perf_counter())
+
+
+def _lightning_step_seconds(cfg, steps: int, device) -> float:
+    """Median seconds per step of ``steps`` steps of ``Trainer.fit`` (the first two skipped:
+    loader start-up and lazy initialisation)."""
+    torch.manual_seed(0)
+    clock = _StepClock()
+    trainer = instantiate(
+        cfg.trainer,
+        accelerator="gpu" if device.type == "cuda" else "cpu",
+        devices=1,
+        max_steps=steps + 2,
+        logger=False,
+        callbacks=[clock],
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+        num_sanity_val_steps=0,
+        plugins=None,
+    )
+    trainer.fit(instantiate(cfg.model), datamodule=instantiate(cfg.data))
+    return statistics.median(b - a for a, b in zip(clock.ends[2:], clock.ends[3:]))
 
 
 def _batch_size(batch: dict) -> int:
@@ -133,6 +173,8 @@ def main() -> None:
                     sync()
                 waited += fetched - start
                 total += time.perf_counter() - start
+            bare = total / args.steps
+            framework = _lightning_step_seconds(cfg, args.steps, device)
             encoder = cfg.model.get("encoder", "mlp")
             crop = cfg.data.get("crop", {}).get("crop_size", "-")
             rows.append(
@@ -146,6 +188,9 @@ def main() -> None:
                     size / seconds,
                     1000.0 * seconds,
                     100.0 * waited / total,
+                    1000.0 * bare,
+                    1000.0 * framework,
+                    framework / bare,
                     args.workers,
                     args.threads,
                 ]
@@ -162,13 +207,18 @@ def main() -> None:
             "images/s",
             "step ms",
             "data wait %",
+            "bare loop ms/step",
+            "Lightning ms/step",
+            "Lightning / bare",
             "workers",
             "threads",
         ],
         rows,
         settings=settings,
         notes="images/s: forward + backward + Adam step on a fixed batch (median); data wait: "
-        "share of wall time blocked on the DataLoader over --steps real training steps",
+        "share of wall time blocked on the DataLoader over --steps real training steps; bare "
+        "loop: those steps' mean wall time; Lightning: the median step of Trainer.fit on the "
+        "same data, model and optimiser settings",
     )
 
 

@@ -1,8 +1,9 @@
 """What every benchmark shares: machine description, robust timing, and the report format.
 
-Each benchmark prints a markdown table and writes a JSON beside it in benchmarks/results/ holding
-the machine (CPU model, core count, GPU), library versions, and every figure as the median of
-several repetitions after a warm-up.
+Each benchmark prints a markdown table and writes a JSON to docs/results/benchmarks/ (committed;
+``python -m benchmarks.publish`` renders them as docs/results/benchmarks.md) holding the commit,
+the command, the machine (CPU model, core count, GPU), library versions, and every figure as the
+median of several repetitions after a warm-up.
 """
 
 from __future__ import annotations
@@ -21,11 +22,17 @@ from typing import Any
 
 from posenet.atomic_io import write_atomic
 
-# POSENET_BENCHMARK_RESULTS redirects the JSON files (benchmarks.run --quick writes to
-# results/quick).
+# The committed results (benchmarks.publish renders them into docs/results/benchmarks.md);
+# POSENET_BENCHMARK_RESULTS redirects them (benchmarks.run --quick writes to the git-ignored
+# benchmarks/results/quick).
 RESULTS_DIR = Path(
-    os.environ.get("POSENET_BENCHMARK_RESULTS", Path(__file__).resolve().parent / "results")
+    os.environ.get(
+        "POSENET_BENCHMARK_RESULTS",
+        Path(__file__).resolve().parents[1] / "docs" / "results" / "benchmarks",
+    )
 )
+SCRATCH_DIR = Path(__file__).resolve().parent / "results"
+"""Git-ignored room for what a benchmark makes on the way (datasets, training runs)."""
 _LIBRARIES = (
     "torch",
     "numpy",
@@ -158,22 +165,27 @@ def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str
 
 
 def write_report(
-    name: str, columns: Sequence[str], rows: Sequence[Sequence[Any]], **extra: Any
+    name: str,
+    columns: Sequence[str],
+    rows: Sequence[Sequence[Any]],
+    directory: Path | None = None,
+    **extra: Any,
 ) -> Path:
-    """Print the table and write benchmarks/results/<name>.json (atomically).
+    """Print the table and write ``<directory>/<name>.json`` (atomically).
 
     Args:
         name: the benchmark's name, also the JSON's file name.
         columns: column headers.
         rows: one sequence per row, in column order.
-        extra: more JSON-serialisable fields (settings, notes).
+        directory: where the JSON goes; None: :data:`RESULTS_DIR`.
+        extra: more JSON-serialisable fields (settings, notes, title).
 
     Returns:
         the path of the JSON file.
     """
     table = markdown_table(columns, rows)
     print(f"\n## {name}\n\n{table}\n")
-    path = RESULTS_DIR / f"{name}.json"
+    path = (RESULTS_DIR if directory is None else Path(directory)) / f"{name}.json"
     payload = {
         "name": name,
         "commit": git_commit(),

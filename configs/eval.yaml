@@ -3,7 +3,7 @@
 #   python eval.py predictions=<results.csv|results.json> data.root=<dataset>
 # A checkpoint is evaluated with its run's own config.yaml (found next to the checkpoint or one
 # directory up; run_config=<path> names it) on the test split of the run's dataset; keys below
-# override it. Results go to this evaluation's own directory (outputs/eval/<date_time>).
+# override it. Results go to this evaluation's own directory (outputs/eval/<date_time>-<pid>).
 defaults:
   - _self_
   - paths: default
@@ -55,7 +55,7 @@ estimator:
   icp_min_fitness: 0.3
   icp_model_points: 3000
   icp_max_observed: 2000
-# BOP errors at instance level (posenet.reports.evaluation_scoring).
+# BOP errors at instance level (posenet.evaluation.scoring).
 bop:
   # MSSD/MSPD maxima over the mesh `vertices` (as the BOP toolkit) or the 1,000 `sampled`
   # surface points of ADD(-S) (lower errors than BOP's).
@@ -67,7 +67,7 @@ bop:
   vsd: false
 # Qualitative images with boxes (and grasps) drawn.
 num_qualitative: 4
-# Grasp success under the estimated poses (posenet.reports.grasp_scoring).
+# Grasp success under the estimated poses (posenet.evaluation.grasp_scoring).
 grasp: false
 grasping:
   top_k: 10

@@ -20,9 +20,9 @@ defaults:
 name: nocs
 seed: 0
 # Intra-op threads of torch. One thread for the model and data.num_workers loader processes
-# suit a 2-core machine: more busy threads than cores make torch's threads wait on each other
-# (measured here: 30 ms vs 2.2 s per step on a loaded 2-core machine). On a larger CPU raise
-# it, or set null for torch's default (one per core).
+# suit a 2-core machine: more busy threads than cores make torch's threads wait on each other,
+# and a step slows by orders of magnitude on a loaded machine. On a larger CPU raise it, or set
+# null for torch's default (one per core).
 torch_threads: 1
 # A checkpoint to resume from (a run's checkpoints/last.ckpt): the step count continues.
 ckpt_path: null

@@ -34,6 +34,8 @@ def test_a_smoke_curve_evaluates_at_every_point_and_writes_its_files(
 ):
     monkeypatch.setattr(harness, "RESULTS_DIR", tmp_path)
     monkeypatch.setattr(bench_learning, "RESULTS_DIR", tmp_path)
+    monkeypatch.setattr(bench_learning, "LEARNING_DIR", tmp_path)
+    monkeypatch.setattr(bench_learning, "SCRATCH_DIR", tmp_path / "scratch")
     bench_learning.main(
         [
             "--name",
@@ -63,6 +65,8 @@ def test_a_smoke_curve_evaluates_at_every_point_and_writes_its_files(
 def test_a_time_budget_stops_the_run_before_its_last_step(tiny_datasets, tmp_path, monkeypatch):
     monkeypatch.setattr(harness, "RESULTS_DIR", tmp_path)
     monkeypatch.setattr(bench_learning, "RESULTS_DIR", tmp_path)
+    monkeypatch.setattr(bench_learning, "LEARNING_DIR", tmp_path)
+    monkeypatch.setattr(bench_learning, "SCRATCH_DIR", tmp_path / "scratch")
     bench_learning.main(
         [
             "--name",

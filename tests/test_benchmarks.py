@@ -152,3 +152,41 @@ def test_quick_icp_benchmark_matches_open3d_rmse(results_dir):
     assert [(r["points"], r["method"]) for r in scaling] == [
         (p, m) for p in (1000, 2000) for m in bench_icp.METHODS
     ]
+
+
+def test_a_published_section_shows_the_table_and_how_it_was_measured():
+    from benchmarks.publish import render_section
+
+    record = {
+        "name": "icp_speed",
+        "table": "| method | ms |\n|---|---|\n| posenet | 12.5 |",
+        "command": "python -m benchmarks.bench_icp --clouds 1",
+        "commit": "abc1234",
+        "machine": {"cpu": "Test CPU", "cores": 2, "torch_threads": 1, "versions": {"torch": "9"}},
+        "settings": {"points": 10000},
+    }
+    text = render_section(record)
+    assert text.startswith("## icp_speed\n")
+    assert "| posenet | 12.5 |" in text and "`points=10000`" in text
+    assert "`python -m benchmarks.bench_icp --clouds 1`" in text and "`abc1234`" in text
+    assert "Test CPU, 2 cores, torch threads 1, torch 9" in text
+    with pytest.raises(ValueError, match="'table'"):
+        render_section({"name": "x"})
+
+
+def test_the_committed_results_pages_are_what_their_json_files_give(tmp_path, capsys):
+    import json
+    import shutil
+
+    from benchmarks.publish import DOCS_RESULTS, main
+
+    assert main(["--check"]) == 0, capsys.readouterr().out
+    # A changed figure makes the page stale until it is published again.
+    root = tmp_path / "results"
+    shutil.copytree(DOCS_RESULTS, root)
+    some = sorted((root / "evaluations").glob("*.json"))[0]
+    record = json.loads(some.read_text())
+    record["table"] += "\n| changed | 1 |"
+    some.write_text(json.dumps(record))
+    assert main(["--check", "--root", str(root)]) == 1
+    assert main(["--root", str(root)]) == 0 and main(["--check", "--root", str(root)]) == 0

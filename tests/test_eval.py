@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -24,10 +23,10 @@ EXPECTED_FILES = {
 
 @pytest.fixture(scope="module")
 def eval_module():
-    spec = importlib.util.spec_from_file_location("posenet_eval_entry", REPO_ROOT / "eval.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The evaluation as eval.py runs it."""
+    from posenet.evaluation import run
+
+    return run
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +37,7 @@ def datasets(tiny_datasets):
 
 def _images(root: Path):
     from posenet.data import SceneDataset
-    from posenet.reports.evaluation_scoring import evaluation_image
+    from posenet.evaluation.scoring import evaluation_image
 
     scenes = SceneDataset(root, split="test")
     return [evaluation_image(scenes[i], i) for i in range(len(scenes))]
@@ -55,7 +54,7 @@ def _evaluate(eval_module, out: Path, overrides: list[str]):
     ]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("eval", overrides=[*overrides, *fixed])
-    return eval_module.evaluate(cfg)
+    return eval_module.evaluate(cfg, verbose=False)
 
 
 def _ground_truth_csv(path: Path, images, drop: int = 0) -> Path:
@@ -75,7 +74,7 @@ def test_ground_truth_as_bop_predictions_scores_one_on_every_recall(
     result = _evaluate(
         eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"]
     )
-    summary = result["metrics"]["summary"]
+    summary = result.metrics["summary"]
     assert summary["targets"] == sum(len(im.targets) for im in images) > 0
     for name in (
         "add_s_0.1d",
@@ -87,9 +86,9 @@ def test_ground_truth_as_bop_predictions_scores_one_on_every_recall(
         "ar_mssd_mspd",
     ):
         assert summary[name] == pytest.approx(1.0, abs=1e-12), name
-    assert all(v["add_s_0.1d"] == 1.0 for v in result["metrics"]["per_object"].values())
+    assert all(v["add_s_0.1d"] == 1.0 for v in result.metrics["per_object"].values())
     assert EXPECTED_FILES <= {p.name for p in (tmp_path / "out").iterdir()}
-    assert "ADD(-S)@0.1d % | 100.0" in result["table"]
+    assert "ADD(-S)@0.1d % | 100.0" in result.table
 
 
 def test_a_missing_estimate_lowers_recall(eval_module, datasets, tmp_path):
@@ -100,7 +99,7 @@ def test_a_missing_estimate_lowers_recall(eval_module, datasets, tmp_path):
     )  # a failed fit is left out of BOP files
     summary = _evaluate(
         eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['instance']}"]
-    )["metrics"]["summary"]
+    ).metrics["summary"]
     assert summary["estimated"] == total - 1
     assert summary["add_s_0.1d"] == pytest.approx((total - 1) / total)
     assert summary["ar_mssd"] == pytest.approx((total - 1) / total)
@@ -118,12 +117,12 @@ def test_bop_options_reach_the_scoring_and_vsd_renders_the_targets(eval_module, 
         tmp_path / "out",
         [f"predictions={path}", f"data.root={datasets['instance']}", *options],
     )
-    metrics = result["metrics"]
+    metrics = result.metrics
     for key, value in {"bop_points": "sampled", "max_sym_disc_step": 0.05, "vsd": True}.items():
         assert metrics["settings"][key] == value, key
     for name in ("ar_vsd", "ar_mssd", "ar_mspd", "ar"):
         assert metrics["summary"][name] == pytest.approx((total - 1) / total), name
-    assert "AR (VSD, MSSD, MSPD; BOP) %" in result["table"]
+    assert "AR (VSD, MSSD, MSPD; BOP) %" in result.table
 
 
 def test_ground_truth_as_nocs_predictions_scores_one_on_every_ap_in_both_modes(
@@ -140,7 +139,7 @@ def test_ground_truth_as_nocs_predictions_scores_one_on_every_ap_in_both_modes(
     result = _evaluate(
         eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"]
     )
-    summary = result["metrics"]["summary"]
+    summary = result.metrics["summary"]
     for mode in ("exact", "legacy"):
         assert set(summary[mode]) == {
             "3D25",
@@ -174,7 +173,7 @@ def test_misses_and_failed_fits_lower_exact_nocs_ap_but_not_legacy_pose_ap(
     path = write_nocs_results(tmp_path / "half.json", predictions=predictions)
     summary = _evaluate(
         eval_module, tmp_path / "out", [f"predictions={path}", f"data.root={datasets['nocs']}"]
-    )["metrics"]["summary"]
+    ).metrics["summary"]
     assert summary["exact"]["5deg5cm"] < 0.9
     # Legacy pose AP is 1 for every class with a matched object and 0, kept in the mean, for a
     # class whose objects all failed (as the authors' compute_degree_cm_mAP).
@@ -232,7 +231,7 @@ def test_missing_files_and_arguments_give_clear_errors(eval_module, datasets, tm
     write_bop_results(empty, [])
     with pytest.raises(ValueError, match="data.root: scoring a predictions file needs the dataset"):
         _evaluate(eval_module, tmp_path / "d", [f"predictions={empty}"])
-    with pytest.raises(ValueError, match="root: .*missing_dataset.* is not an existing directory"):
+    with pytest.raises(ValueError, match="data.root: no dataset at .*missing_dataset"):
         _evaluate(
             eval_module,
             tmp_path / "e",
@@ -276,7 +275,7 @@ def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(
             "estimator.ransac_iterations=32",
         ],
     )
-    metrics = result["metrics"]
+    metrics = result.metrics
     names = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
     assert (
         EXPECTED_FILES | {"grasp_success_vs_error.png", "predictions.csv", "estimates.json"}
@@ -304,4 +303,117 @@ def test_a_smoke_trained_checkpoint_evaluates_end_to_end_and_writes_every_file(
         [f"predictions={out / 'predictions.csv'}", f"data.root={root}"],
     )
     for name in ("add_s_0.1d", "5deg5cm", "ar_mssd", "ar_mspd"):
-        assert again["metrics"]["summary"][name] == pytest.approx(metrics["summary"][name])
+        assert again.metrics["summary"][name] == pytest.approx(metrics["summary"][name])
+
+
+def _run_copy(checkpoint: Path, directory: Path, edit) -> Path:
+    """The checkpoint in a copy of its run directory whose config.yaml ``edit`` changed."""
+    import shutil
+
+    from omegaconf import OmegaConf
+
+    run = checkpoint.parent.parent
+    (directory / "checkpoints").mkdir(parents=True)
+    shutil.copy(checkpoint, directory / "checkpoints" / checkpoint.name)
+    config = OmegaConf.load(run / "config.yaml")
+    edit(config)
+    OmegaConf.save(config, directory / "config.yaml")
+    return directory / "checkpoints" / checkpoint.name
+
+
+def test_a_checkpoint_records_its_model_class_and_object_classes(smoke_checkpoint, datasets):
+    import torch
+
+    from posenet.data import SceneDataset
+
+    record = torch.load(smoke_checkpoint, map_location="cpu", weights_only=True)["posenet"]
+    assert record["model"] == "posenet.models.dense_coords.DenseCoords"
+    expected = sorted(SceneDataset(datasets["instance"]).models)
+    assert record["classes"] == {"classes": "object", "object_ids": expected}
+
+
+def test_evaluation_uses_the_recorded_classes_when_the_run_dataset_moved(
+    eval_module, smoke_checkpoint, datasets, tmp_path
+):
+    def moved(config):
+        config.data.sources.synthetic.root = str(tmp_path / "gone")
+
+    ckpt = _run_copy(smoke_checkpoint, tmp_path / "run", moved)
+    options = ["data.limit=1", "refine=none", "estimator.ransac_iterations=16", "torch_threads=1"]
+    here = _evaluate(
+        eval_module,
+        tmp_path / "a",
+        [f"ckpt_path={ckpt}", f"data.root={datasets['instance']}"] + options,
+    )
+    original = _evaluate(eval_module, tmp_path / "b", [f"ckpt_path={smoke_checkpoint}", *options])
+    assert here.metrics["summary"] == original.metrics["summary"]
+
+
+def test_a_checkpoint_of_another_model_than_its_config_says_is_refused(
+    eval_module, smoke_checkpoint, tmp_path
+):
+    def nocs(config):
+        config.model._target_ = "posenet.models.nocs.Nocs"
+
+    ckpt = _run_copy(smoke_checkpoint, tmp_path / "run", nocs)
+    with pytest.raises(ValueError, match="holds a posenet.models.dense_coords.DenseCoords"):
+        _evaluate(eval_module, tmp_path / "out", [f"ckpt_path={ckpt}"])
+
+
+@pytest.mark.parametrize(
+    "option, message",
+    [
+        ("data.min_visible_fraction=2.0", "data.min_visible_fraction: expected a fraction"),
+        ("grasping.category_shape=cad", "grasping.category_shape: expected one of"),
+        ("bop.points=faces", "bop.points: expected one of"),
+        ("refine=always", "refine: expected one of"),
+        ("device=tpu", "device: expected cpu"),
+    ],
+)
+def test_bad_options_are_refused_before_any_work(
+    eval_module, smoke_checkpoint, tmp_path, option, message
+):
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=message):
+        _evaluate(eval_module, out, [f"ckpt_path={smoke_checkpoint}", "grasp=true", option])
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_the_python_api_evaluates_a_checkpoint_and_scores_its_results_file(
+    smoke_checkpoint, datasets, tmp_path
+):
+    from posenet.evaluation import evaluate_checkpoint, score_results_file
+
+    options = ["data.limit=2", "refine=none", "num_qualitative=0", "progress=false"]
+    result = evaluate_checkpoint(smoke_checkpoint, options, output_dir=tmp_path / "a")
+    assert result.output_dir == tmp_path / "a" and (tmp_path / "a" / "metrics.json").is_file()
+    assert result.metrics["level"] == "instance" and result.metrics["summary"]["targets"] > 0
+    scored = score_results_file(
+        result.metrics["settings"]["predictions_file"],
+        datasets["instance"],
+        ["data.limit=2", "num_qualitative=0"],
+        output_dir=tmp_path / "b",
+    )
+    for name in ("add_s_0.1d", "ar_mssd", "ar_mspd"):
+        assert scored.metrics["summary"][name] == pytest.approx(result.metrics["summary"][name])
+
+
+def test_eval_py_refuses_in_one_line_and_exits_non_zero(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(REPO_ROOT / "eval.py"),
+            f"ckpt_path={tmp_path / 'nothing.ckpt'}",
+            f"hydra.run.dir={tmp_path / 'run'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith("eval.py: ckpt_path: no checkpoint at")
+    assert "Traceback" not in done.stderr

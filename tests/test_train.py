@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from training_setup import compose_train_config
 
 from posenet.geometry.rotations import REPRESENTATIONS
-from posenet.reports.run_files import load_run_config, load_test_errors
+from posenet.run_files import load_run_config, load_test_errors
 
 EXPERIMENTS = ["nocs", "coords", "direct", "rotation_sanity", "rotation_pose"]
 

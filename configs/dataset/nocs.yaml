@@ -55,7 +55,7 @@ depth_sensor:
   edge_dropout: 0.5
 splits: {train: 0.8, val: 0.1, test: 0.1}
 labels: {handle_min_pixels: 20, handle_min_fraction: 0.005}
-# edges: a blur along the label pass's edges; msaa: pyrender's 4x multisampling, 15 ms more
-# per image (17.5 instead of 20 samples/s with 2 workers on 2 cores)
+# edges: a blur along the label pass's edges; msaa: pyrender's 4x multisampling, slower
+# (python -m benchmarks.bench_data_generation compares them)
 render: {antialiasing: edges}
 storage: {png_compression: 0, depth_compression: false}  # 1: 4x smaller rgb.png, slower

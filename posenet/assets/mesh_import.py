@@ -7,14 +7,19 @@ so the bounding box (and NOCS normalisation) describes the surface.
 
 Errors: every unusable input raises :class:`MeshFileError` (a ValueError) naming the path: an
 unreadable or corrupt file, an unsupported format, a file without triangles (empty, a point
-cloud, lines), non-finite or degenerate geometry, an inconsistent models_info.json. A path that
+cloud, lines), non-finite or degenerate geometry (coincident vertices, zero surface area, a flat
+mesh whose bounding box has no volume), a size implausible for a tabletop object in the declared
+unit (the message names the unit that would fit), an inconsistent models_info.json. A path that
 does not exist raises :class:`MissingMeshFileError`, which is both a MeshFileError and a
 FileNotFoundError, so callers may catch either.
 
 Convention:
     Inside posenet lengths are metres. ``unit`` gives the metres per file unit (or ``"m"``,
     ``"cm"``, ``"mm"``); BOP folders are in millimetres by their format and are converted here,
-    at the file boundary, in both directions.
+    at the file boundary, in both directions. An imported object's bounding-box diagonal must
+    lie in :data:`PLAUSIBLE_DIAGONAL` (5 mm to 3 m) once converted: a millimetre file read as
+    metres (a 170 m mug) or a metre file declared in millimetres (a 0.17 mm mug) is refused
+    when it is loaded, before a dataset is written, instead of never showing in a scene.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from posenet.geometry.symmetry import Symmetry
 __all__ = [
     "BOP_INFO_FILE",
     "MESH_SUFFIXES",
+    "PLAUSIBLE_DIAGONAL",
     "UNITS",
     "MeshFileError",
     "MissingMeshFileError",
@@ -53,8 +59,18 @@ MESH_SUFFIXES: tuple[str, ...] = (".glb", ".gltf", ".obj", ".off", ".ply", ".stl
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 BOP_INFO_FILE = "models_info.json"
 
+PLAUSIBLE_DIAGONAL: tuple[float, float] = (0.005, 3.0)
+"""Bounding-box diagonals, metres, of the objects posenet imports (a 5 mm screw to a 3 m shelf):
+wide enough for tabletop and warehouse objects, and a factor 1000 (a unit mistake) from a mug
+(0.17 m) always lands outside."""
+
 _BOP_NAME = re.compile(r"obj_(\d{6})")
 _MM = 0.001
+# Relative to the bounding-box diagonal: below this a mesh has no area, or no thickness.
+_DEGENERATE = 1e-9
+# A typical tabletop object's diagonal, metres: the unit named in a refusal is the one that
+# brings the mesh closest to it.
+_TYPICAL_DIAGONAL = 0.25
 # models_info.json sizes and the mesh's bounding box must agree to this share of the largest
 # size: rounding passes, a mesh in the wrong unit or the wrong file does not.
 _BOP_SIZE_TOLERANCE = 0.05
@@ -126,7 +142,8 @@ def read_triangle_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     Raises:
         MissingMeshFileError: the file does not exist.
         MeshFileError: the file is unreadable or corrupt, of another format, without triangles,
-            with non-finite vertices, or all its vertices coincide.
+            with non-finite vertices, all its vertices coincident, triangles of zero total area,
+            or flat (all vertices in one plane).
     """
     path = Path(path)
     if not path.exists():
@@ -154,9 +171,58 @@ def read_triangle_mesh(path: str | os.PathLike) -> trimesh.Trimesh:
     if not np.all(np.isfinite(vertices)):
         raise MeshFileError(path, "has NaN or infinite vertex coordinates")
     mesh.remove_unreferenced_vertices()
-    if np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)) <= 0:
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    if diagonal <= 0:
         raise MeshFileError(path, "is degenerate: all vertices coincide")
+    if float(mesh.area) <= _DEGENERATE * diagonal**2:
+        raise MeshFileError(path, "is degenerate: its triangles have zero area")
+    # The thickness along the vertices' least principal direction: zero for a flat mesh in any
+    # orientation, whose bounding box (and NOCS box, and 3D IoU) then has no volume.
+    centred = vertices - vertices.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    if float(np.ptp(centred @ normal)) <= _DEGENERATE * diagonal:
+        raise MeshFileError(
+            path, "is degenerate: it is flat (all vertices in one plane), its box has no volume"
+        )
     return mesh
+
+
+def _check_plausible_size(
+    path: Path, file_diagonal: float, scale: float, declared: str | None
+) -> None:
+    """Refuse a mesh whose size at ``scale`` metres per file unit is not an object's.
+
+    Args:
+        path: the file, named in the refusal.
+        file_diagonal: the bounding-box diagonal in file units.
+        scale: metres per file unit.
+        declared: how the unit was given, for the message; None for BOP's millimetres, which
+            a user cannot change.
+    """
+    low, high = PLAUSIBLE_DIAGONAL
+    diagonal = file_diagonal * scale
+    if low <= diagonal <= high:
+        return
+    fitting = [name for name, metres in UNITS.items() if low <= file_diagonal * metres <= high]
+    fitting.sort(key=lambda name: abs(math.log(file_diagonal * UNITS[name] / _TYPICAL_DIAGONAL)))
+    words = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}
+    if not fitting:
+        hint = "no unit of m, cm, mm makes it an object of that size"
+    elif declared is None:
+        hint = f"looks like {words[fitting[0]]}: re-export it in millimetres, BOP's unit"
+    else:
+        best = fitting[0]
+        hint = (
+            f"looks like {words[best]} ({file_diagonal * UNITS[best]:.3g} m): set the unit to "
+            f"{best} (dataset.models.unit={best})"
+        )
+    unit = "BOP's millimetres" if declared is None else declared
+    raise MeshFileError(
+        path,
+        f"bounding-box diagonal {diagonal:.3g} m at {unit} is outside the {low:g} to {high:g} m "
+        f"of an object; {hint}",
+    )
 
 
 def load_mesh(
@@ -182,7 +248,8 @@ def load_mesh(
         ``params = {"source": path, "unit": metres per file unit}``.
 
     Raises:
-        MeshFileError: see :func:`read_triangle_mesh`.
+        MeshFileError: see :func:`read_triangle_mesh`; or a bounding-box diagonal outside
+            :data:`PLAUSIBLE_DIAGONAL` in metres (the message names the unit that would fit).
         ValueError: an unknown unit or category, or a symmetry that is not a Symmetry.
     """
     scale = metres_per_unit(unit)
@@ -192,6 +259,8 @@ def load_mesh(
         raise ValueError(f"symmetry: expected a Symmetry or None, got {type(symmetry).__name__}")
     path = Path(path)
     mesh = read_triangle_mesh(path)
+    file_diagonal = float(np.linalg.norm(np.ptp(np.asarray(mesh.vertices), axis=0)))
+    _check_plausible_size(path, file_diagonal, scale, f"unit={unit!r}")
     mesh.apply_scale(scale)
     if obj_id is None:
         obj_id = _bop_id(path.stem) or 1
@@ -339,6 +408,8 @@ def _bop_model(folder: Path, oid: int, entry: Mapping, info_path: Path) -> Objec
                 f"obj_id {oid}: size {given} mm disagrees with {path.name}, which measures "
                 f"{measured} mm; is the mesh in millimetres?",
             )
+    # After the size check against models_info.json, whose message is the more specific one.
+    _check_plausible_size(path, float(np.linalg.norm(model.extents)) / _MM, _MM, None)
     return model
 
 

@@ -275,7 +275,11 @@ class ObjectCropDataset(Dataset):
         self, index: int, instance_id: int | None = None
     ) -> list[tuple[int, _Region]]:
         """The regions of the kept objects of scene ``index`` (or of one instance)."""
-        item = self.scenes[index]
+        return self._item_regions(self.scenes[index], index, instance_id)
+
+    def _item_regions(
+        self, item: dict, index: int, instance_id: int | None = None
+    ) -> list[tuple[int, _Region]]:
         K = np.asarray(item["K"], dtype=np.float64)
         mask_image = np.asarray(item["mask"])
         points_image = None
@@ -363,6 +367,25 @@ class ObjectCropDataset(Dataset):
         else:
             scene, instance_id = entries[index]
             region = self._scene_regions(scene, instance_id)[0][1]
+        return self._crop(region, index, seed)
+
+    def scene_crops(self, item: dict, index: int = 0) -> list[dict[str, Tensor]]:
+        """The unjittered, unaugmented crops of the kept objects of one scene item.
+
+        Evaluation crops each image as it loads it, without indexing the whole dataset; the
+        crops equal the dataset's items of that scene.
+
+        Args:
+            item: a scene item (the keys of a :class:`posenet.data.SceneDataset` item).
+            index: the scene's position in its dataset (its ``scene_id`` when the item has
+                none).
+
+        Returns:
+            one crop per kept object, in the item's object order.
+        """
+        return [self._crop(region, index, None) for _, region in self._item_regions(item, index)]
+
+    def _crop(self, region: _Region, index: int, seed: int | None) -> dict[str, Tensor]:
         box = region.nominal
         if seed is not None:
             box = jitter_crop_box(

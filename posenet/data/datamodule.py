@@ -22,7 +22,13 @@ has the split, in order.
 ``prepare_data`` (run once per node by Lightning) generates a missing source that has a
 ``generate`` entry, saying so in one log line, finishes an interrupted generation the same way,
 reuses a complete one, and raises a ValueError naming the path for a missing source it cannot
-generate.
+generate. A dataset that a ``generate`` entry describes must be the one it generates (its config,
+seed and number of scenes, as dataset.json records them): another one is refused, naming the
+differing keys, and never trained on. A source without ``generate`` is used as it is.
+
+Resuming: the training sampler's state (seed, epoch, samples of the epoch already drawn) is part
+of every checkpoint (:meth:`PoseDataModule.state_dict`), so a run resumed from ``last.ckpt``
+draws exactly the samples the uninterrupted run would have drawn next.
 """
 
 from __future__ import annotations
@@ -39,11 +45,28 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from posenet.data.augmentation import ColorAugmentation
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 
-__all__ = ["CropConcat", "MixtureSampler", "PoseDataModule"]
+__all__ = ["CropConcat", "MixtureSampler", "PoseDataModule", "batches_done"]
 
 log = logging.getLogger(__name__)
 
 _STAGES = ("train", "val", "test")
+
+
+def batches_done(trainer: pl.Trainer) -> tuple[int, int]:
+    """The training batches that a run resumed from a checkpoint written now counts as done.
+
+    Lightning restores its batch counters from the checkpoint and continues from them; a
+    checkpoint written inside ``on_train_batch_end`` (periodic ``last.ckpt``, ModelCheckpoint)
+    counts its batch as done, one written elsewhere (the end of training, an exception) only the
+    batches it completed (``_TrainingEpochLoop.reset``).
+
+    Returns:
+        ``(in_epoch, in_total)``: batches of the current epoch, and of the whole run.
+    """
+    progress = trainer.fit_loop.epoch_loop.batch_progress
+    current, total = progress.current, progress.total
+    in_batch_end = current.ready == current.started == current.processed == current.completed + 1
+    return current.completed + in_batch_end, total.completed + in_batch_end
 
 
 class MixtureSampler(Sampler):
@@ -86,14 +109,28 @@ class MixtureSampler(Sampler):
         self.num_samples = int(num_samples)
         self.seed = int(seed)
         self.epoch = 0
+        self._resume: tuple[int, int] | None = None
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
+
+    def resume(self, epoch: int, position: int) -> None:
+        """Make the next pass over ``epoch`` start at sample ``position`` of its sequence (the
+        samples before it were drawn by the interrupted run); a pass over another epoch clears
+        it. ``position >= num_samples`` is the start of ``epoch + 1``."""
+        epoch, position = int(epoch), int(position)
+        if epoch < 0 or position < 0:
+            raise ValueError(f"epoch, position: expected >= 0, got {epoch}, {position}")
+        epoch, position = epoch + position // self.num_samples, position % self.num_samples
+        self.epoch = epoch
+        self._resume = (epoch, position)
 
     def __len__(self) -> int:
         return self.num_samples
 
     def __iter__(self) -> Iterator[tuple[int, int]]:
+        start = self._resume[1] if self._resume and self._resume[0] == self.epoch else 0
+        self._resume = None
         rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch]))
         sources = rng.choice(len(self.sizes), size=self.num_samples, p=self.probabilities)
         indices = np.empty(self.num_samples, dtype=np.int64)
@@ -105,7 +142,7 @@ class MixtureSampler(Sampler):
             order = np.concatenate([rng.permutation(size) for _ in range(rounds)])[: picks.size]
             indices[picks] = self.offsets[source] + order
         seeds = rng.integers(0, 2**63 - 1, size=self.num_samples)
-        return iter([(int(i), int(s)) for i, s in zip(indices, seeds)])
+        return iter([(int(i), int(s)) for i, s in zip(indices[start:], seeds[start:])])
 
 
 class CropConcat(Dataset):
@@ -128,6 +165,28 @@ class CropConcat(Dataset):
         return self.datasets[source][
             local if isinstance(key, (int, np.integer)) else (local, key[1])
         ]
+
+
+def _check_generated(name: str, root: Path, generate: Mapping[str, Any]) -> None:
+    """Refuse a dataset at ``root`` that the source's ``generate`` entry does not describe.
+
+    The generator's own test (:func:`posenet.data.generate.dataset_mismatch`: the normalised
+    dataset config and the seed) plus the number of scenes: a run trains on what its
+    configuration says or not at all.
+    """
+    from posenet.data.generate import dataset_mismatch
+    from posenet.data.scene_format import read_dataset_info
+
+    differing = dataset_mismatch(root, generate["dataset"], int(generate.get("seed", 0)))
+    stored = int(read_dataset_info(root).get("num_scenes", -1))
+    if stored != int(generate["num_scenes"]):
+        differing.append(f"num_scenes ({stored} on disk, {int(generate['num_scenes'])} asked for)")
+    if differing:
+        raise ValueError(
+            f"sources.{name}: the dataset at {root} differs from sources.{name}.generate in "
+            f"{', '.join(differing)}; point sources.{name}.root at another folder or delete "
+            f"{root} to generate it anew"
+        )
 
 
 class PoseDataModule(pl.LightningDataModule):
@@ -184,6 +243,8 @@ class PoseDataModule(pl.LightningDataModule):
         self.num_workers = int(num_workers)
         self.seed = int(seed)
         self.datasets: dict[str, list[ObjectCropDataset]] = {}
+        self._sampler: MixtureSampler | None = None
+        self._restored: dict[str, int] | None = None
 
     # ------------------------------------------------------------------ data on disk
     def prepare_data(self) -> None:
@@ -193,6 +254,8 @@ class PoseDataModule(pl.LightningDataModule):
         for name, source in self.sources.items():
             root = Path(source["root"])
             generate = source.get("generate")
+            if generate and (root / "dataset.json").is_file():
+                _check_generated(name, root, generate)
             if root.exists():
                 try:
                     SceneDataset(root)
@@ -231,18 +294,33 @@ class PoseDataModule(pl.LightningDataModule):
                 progress=bool(generate.get("progress", True)),
             )
 
+    def _object_ids(self) -> list[int] | None:
+        # classes="object": class k is the k-th obj_id over every source's models.
+        if self.classes != "object":
+            return None
+        object_ids = sorted({int(i) for name in self.sources for i in self._models(name)})
+        if len(object_ids) > self.num_classes:
+            raise ValueError(
+                f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
+                f"more than the model's {self.num_classes} classes"
+            )
+        return object_ids
+
+    def class_mapping(self) -> dict[str, Any]:
+        """How dataset objects map to the model's classes, as checkpoints record it
+        (:class:`posenet.models.checkpointing.RunRecord`): ``{"classes": "category"}`` (class =
+        NOCS category id - 1) or ``{"classes": "object", "object_ids": [...]}`` (class k = the
+        k-th obj_id)."""
+        mapping: dict[str, Any] = {"classes": self.classes}
+        if self.classes == "object":
+            mapping["object_ids"] = self._object_ids()
+        return mapping
+
     def _crops(self, stage: str) -> list[ObjectCropDataset]:
         from posenet.data import SceneDataset
 
         datasets = []
-        object_ids = None
-        if self.classes == "object":
-            object_ids = sorted({int(i) for name in self.sources for i in self._models(name)})
-            if len(object_ids) > self.num_classes:
-                raise ValueError(
-                    f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
-                    f"more than the model's {self.num_classes} classes"
-                )
+        object_ids = self._object_ids()
         for source in self.sources.values():
             split = source["splits"].get(stage)
             if split is None or (stage == "train" and float(source["ratio"]) == 0):
@@ -304,9 +382,39 @@ class PoseDataModule(pl.LightningDataModule):
             if s["splits"].get("train") is not None and float(s["ratio"]) > 0
         ]
         num_samples = int(self.epoch_size) if self.epoch_size else sum(sizes)
-        return self._loader(
-            datasets, self.batch_size, MixtureSampler(sizes, ratios, num_samples, self.seed)
-        )
+        seed = self.seed if self._restored is None else self._restored["seed"]
+        self._sampler = MixtureSampler(sizes, ratios, num_samples, seed)
+        if self._restored is not None:
+            self._sampler.resume(self._restored["epoch"], self._restored["position"])
+            self._restored = None
+        return self._loader(datasets, self.batch_size, self._sampler)
+
+    # ------------------------------------------------------------------ resuming
+    def state_dict(self) -> dict[str, Any]:
+        """The training sampler's state, saved in every checkpoint: ``{"seed", "epoch",
+        "position"}``, position in samples of the epoch's sequence (empty before training)."""
+        trainer = self.trainer
+        if self._sampler is None or trainer is None:
+            return {}
+        in_epoch, _ = batches_done(trainer)
+        return {
+            "seed": self._sampler.seed,
+            "epoch": self._sampler.epoch,
+            "position": in_epoch * self.batch_size,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`: the next training loader continues the saved sequence (its
+        seed included, whatever ``seed`` says now)."""
+        if not state_dict:
+            return
+        if int(state_dict["seed"]) != self.seed:
+            log.warning(
+                "resuming the training sampler of seed %d (the checkpoint's), not data.seed=%d",
+                int(state_dict["seed"]),
+                self.seed,
+            )
+        self._restored = {key: int(state_dict[key]) for key in ("seed", "epoch", "position")}
 
     def _evaluation_loader(self, stage: str) -> DataLoader:
         datasets = self.datasets[stage]

@@ -33,9 +33,11 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from posenet.assets.model import ObjectModel
+from posenet.data.nocs_coordinates import nocs_points
 from posenet.data.scene_format import (
     SPLIT_NAMES,
     SceneFormatError,
+    is_complete_scene,
     read_dataset_info,
     read_models,
     read_npz,
@@ -45,41 +47,7 @@ from posenet.data.scene_format import (
 )
 from posenet.geometry.symmetry import Symmetry
 
-__all__ = ["SceneDataset", "nocs_from_coords"]
-
-
-def _normalization(objects: list[dict[str, Any]], top: int) -> tuple[np.ndarray, np.ndarray]:
-    top = max([int(o["instance_id"]) for o in objects] + [int(top)])
-    centers = np.zeros((top + 1, 3))
-    scales = np.ones(top + 1)
-    for o in objects:
-        centers[o["instance_id"]] = o["center"]
-        scales[o["instance_id"]] = o["scale"]
-    return centers, scales
-
-
-def nocs_from_coords(
-    coords: np.ndarray, mask: np.ndarray, objects: list[dict[str, Any]]
-) -> np.ndarray:
-    """NOCS image from an object-coordinate image through each instance's recorded normalisation.
-
-    Args:
-        coords: (H, W, 3) object coordinates, metres.
-        mask: (H, W) instance ids.
-        objects: dicts with ``instance_id``, ``center`` (3,) and ``scale``.
-
-    Returns:
-        (H, W, 3) float32 NOCS coordinates, 0 where ``mask == 0``.
-    """
-    fg = mask > 0
-    out = np.zeros(coords.shape, dtype=np.float32)
-    out[fg] = _nocs_points(coords[fg], mask[fg], objects)
-    return out
-
-
-def _nocs_points(points: np.ndarray, ids: np.ndarray, objects: list[dict[str, Any]]) -> np.ndarray:
-    centers, scales = _normalization(objects, ids.max(initial=0))
-    return (points - centers[ids]) / scales[ids, None] + 0.5
+__all__ = ["SceneDataset"]
 
 
 def _check_split(split: str | None) -> str | None:
@@ -120,17 +88,20 @@ class SceneDataset(Dataset):
             self.info = info
             splits = info["splits"]["scenes"]
             ids = [i for i in range(int(info["num_scenes"])) if split is None or splits[i] == split]
-            missing = [i for i in ids if not (scene_dir(self.root, i) / "meta.json").is_file()]
+            # Every file of every scene, not only meta.json: a damaged scene fails here, at once,
+            # rather than in a loader process hours into training (about 30 ms more per 1,000
+            # scenes than the meta.json test).
+            missing = [i for i in ids if not is_complete_scene(scene_dir(self.root, i))]
             if missing:
                 raise ValueError(
                     f"root: {str(self.root)!r} is incomplete: {len(missing)} of {len(ids)} "
-                    f"scenes are missing (first {missing[0]:06d}); run the generator again with "
-                    "the same config and seed to finish it"
+                    f"scenes are missing or lack a file (first {missing[0]:06d}); run the "
+                    "generator again with the same config and seed to finish it"
                 )
             self._items: list[Any] = ids
             self.scene_ids: list[int] = ids
         else:
-            from posenet.data.bop_format import BopScenes
+            from posenet.data.bop_reader import BopScenes
 
             self.layout = "bop"
             self._bop = BopScenes(self.root, split)
@@ -186,7 +157,7 @@ class SceneDataset(Dataset):
         coords = np.zeros((H * W, 3), dtype=np.float32)
         coords[pixels] = coords_fg
         nocs = np.zeros((H * W, 3), dtype=np.float32)
-        nocs[pixels] = _nocs_points(coords_fg, mask8.reshape(-1)[pixels], objects)
+        nocs[pixels] = nocs_points(coords_fg, mask8.reshape(-1)[pixels], objects)
         rgb = read_rgb(directory / "rgb.png")
         if rgb.shape != (H, W, 3):
             raise SceneFormatError(

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,7 @@ from posenet.data.scene_format import (
     read_dataset_info,
     read_models,
     remove_partial_scenes,
+    scene_dir,
     write_dataset_info,
     write_models,
     write_scene,
@@ -53,7 +55,7 @@ from posenet.data.scene_format import (
 from posenet.data.synthesis import synthesize_sample
 from posenet.render.randomization import BackgroundImages
 
-__all__ = ["CONFIG_DIR", "generate_dataset", "load_dataset_config", "main"]
+__all__ = ["CONFIG_DIR", "dataset_mismatch", "generate_dataset", "load_dataset_config", "main"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 
@@ -90,15 +92,53 @@ def _dataset_info(config: DatasetConfig, seed: int, num_scenes: int) -> dict[str
     }
 
 
+def _differences(stored: Any, wanted: Any, key: str) -> list[str]:
+    # Dotted keys of the leaves in which two JSON-like values differ.
+    if isinstance(stored, Mapping) and isinstance(wanted, Mapping):
+        keys = sorted(set(stored) | set(wanted))
+        return [
+            difference
+            for name in keys
+            for difference in _differences(stored.get(name), wanted.get(name), f"{key}.{name}")
+        ]
+    return [] if stored == wanted else [key]
+
+
+def dataset_mismatch(root: str | os.PathLike, config: Mapping, seed: int) -> list[str]:
+    """The settings in which the native dataset at ``root`` is not the one ``config`` and
+    ``seed`` generate: the generator's own test before it resumes or extends a dataset.
+
+    Args:
+        root: a dataset root holding ``dataset.json``.
+        config: a dataset config (a mapping or DictConfig; see posenet.data.dataset_config).
+        seed: the dataset seed.
+
+    Returns:
+        dotted keys of the normalised config (``"dataset.image_size"``,
+        ``"dataset.models.train_instances"``, ...) and ``"seed"`` where the stored dataset
+        differs; empty when it is this dataset (``num_scenes`` may differ: a dataset extends).
+
+    Raises:
+        ValueError: ``config`` is not a valid dataset config, or ``dataset.json`` is unreadable
+            (naming the file).
+    """
+    stored = read_dataset_info(Path(root))
+    wanted = DatasetConfig.from_mapping(config).to_dict()
+    keys = _differences(stored.get("config"), wanted, "dataset")
+    return keys + ([] if stored.get("seed") == int(seed) else ["seed"])
+
+
 def _prepare(root: Path, config: DatasetConfig, seed: int, num_scenes: int) -> None:
     """Write models and dataset.json, or check that the existing ones are this dataset's."""
     info = _dataset_info(config, seed, num_scenes)
     if (root / "dataset.json").exists():
         existing = read_dataset_info(root)
-        if existing.get("config") != info["config"] or existing.get("seed") != info["seed"]:
+        differing = dataset_mismatch(root, info["config"], seed)
+        if differing:
             raise ValueError(
-                f"output_dir: {str(root)!r} holds a dataset generated with another config or seed; "
-                "choose another output_dir or delete it to start over"
+                f"output_dir: {str(root)!r} holds a dataset generated with another config or seed "
+                f"(differing: {', '.join(differing)}); choose another output_dir or delete it to "
+                "start over"
             )
         if existing.get("num_scenes") != num_scenes:
             write_dataset_info(root, info)
@@ -212,6 +252,9 @@ def generate_dataset(
     remove_partial_scenes(root)
     done = complete_scenes(root)
     pending = [i for i in range(int(num_scenes)) if i not in done]
+    for index in pending:
+        # A scene folder that lost a file: write_scene keeps an existing folder, so it goes first.
+        shutil.rmtree(scene_dir(root, index), ignore_errors=True)
     bar = tqdm(
         total=int(num_scenes),
         initial=int(num_scenes) - len(pending),

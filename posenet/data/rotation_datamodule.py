@@ -1,19 +1,26 @@
 """In-memory rotation data for the rotation auto-encoder (the sanity test of Zhou et al. 2019).
 
 Training batches are sampled uniformly on SO(3), each from its own seed derived from the run's
-seed and the batch index, so a batch is the same whatever the worker count or a resume. The
-validation and test sets are fixed sets of uniform rotations drawn from ``test_seed``, which is
+seed and the batch index, so a batch is the same whatever the worker count. The training stream
+is indexed by the run's batch count (batch ``g`` of the run is item ``g % train_batches``), and
+that count is part of every checkpoint (:meth:`RotationDataModule.state_dict`): a run resumed
+from ``last.ckpt`` draws the batches the uninterrupted run would have drawn. The validation and
+test sets are fixed sets of uniform rotations drawn from ``test_seed``, which is
 independent of the run's seed: every run of an ablation is scored on the same rotations.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from typing import Any
+
 import lightning.pytorch as pl
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
+from posenet.data.datamodule import batches_done
 from posenet.geometry.rotations import random_rotations
 
 __all__ = ["UniformRotationBatches", "RotationSet", "RotationDataModule"]
@@ -74,6 +81,33 @@ class RotationSet(Dataset):
         return {"R": self.rotations[index]}
 
 
+class _BatchStream(Sampler):
+    """Indices of :class:`UniformRotationBatches` for the run's batches ``start, start + 1, ...``:
+    batch ``g`` of the run is item ``g % num_batches``, and a pass yields the rest of the epoch
+    that batch ``start`` falls in (all of it when ``start`` begins one).
+
+    Args:
+        num_batches: items of the dataset (batches per epoch).
+        start: the run's batches already drawn.
+    """
+
+    def __init__(self, num_batches: int, start: int = 0) -> None:
+        self.num_batches = int(num_batches)
+        self.start = int(start)
+
+    def __len__(self) -> int:
+        return self.num_batches
+
+    def __iter__(self) -> Iterator[int]:
+        # start counts the batches handed out, so the next pass continues the run's count.
+        while True:
+            index = self.start % self.num_batches
+            self.start += 1
+            yield index
+            if index == self.num_batches - 1:
+                return
+
+
 class RotationDataModule(pl.LightningDataModule):
     """Uniform random rotations for training, fixed uniform sets for validation and test.
 
@@ -107,6 +141,8 @@ class RotationDataModule(pl.LightningDataModule):
         self.eval_batch_size = int(eval_batch_size)
         self.val_set: RotationSet | None = None
         self.test_set: RotationSet | None = None
+        self._stream: _BatchStream | None = None
+        self._restored_start = 0
 
     def setup(self, stage: str | None = None) -> None:
         # Validation and test sets come from different streams of test_seed so they never share
@@ -117,7 +153,24 @@ class RotationDataModule(pl.LightningDataModule):
             self.test_set = RotationSet(self.test_size, seed=self.test_seed)
 
     def train_dataloader(self) -> DataLoader:
-        return DataLoader(self.train_set, batch_size=None, shuffle=False)
+        self._stream = _BatchStream(self.train_set.num_batches, self._restored_start)
+        self._restored_start = 0
+        return DataLoader(self.train_set, batch_size=None, sampler=self._stream)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The training stream's position, saved in every checkpoint: ``{"seed", "batches"}``,
+        the run's batches drawn (empty before training)."""
+        if self._stream is None or self.trainer is None:
+            return {}
+        return {"seed": self.train_set.seed, "batches": batches_done(self.trainer)[1]}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`: the next training loader continues the saved stream (its
+        seed included, whatever ``seed`` says now)."""
+        if not state_dict:
+            return
+        self.train_set.seed = int(state_dict["seed"])
+        self._restored_start = int(state_dict["batches"])
 
     def val_dataloader(self) -> DataLoader:
         return DataLoader(self.val_set, batch_size=self.eval_batch_size)

@@ -62,22 +62,20 @@ REFINEMENTS = ("icp", "none")
 
 
 def model_kind(model: torch.nn.Module) -> str:
-    """``"nocs"``, ``"coords"`` or ``"direct"`` for a posenet pose model.
+    """``"nocs"``, ``"coords"`` or ``"direct"``: what a posenet pose model predicts, as its
+    ``pose_kind`` says (:class:`~posenet.models.dense_correspondence.DenseCorrespondence`,
+    :class:`~posenet.models.direct_pose.DirectPose`).
 
     Raises:
         ValueError: for any other module.
     """
-    from posenet.models.dense_correspondence import DenseCorrespondence
-    from posenet.models.direct_pose import DirectPose
-
-    if isinstance(model, DenseCorrespondence):
-        return "nocs" if model.frame == "nocs" else "coords"
-    if isinstance(model, DirectPose):
-        return "direct"
-    raise ValueError(
-        "model: expected a posenet pose model (Nocs, DenseCoords or DirectPose), got "
-        f"{type(model).__name__}"
-    )
+    kind = getattr(model, "pose_kind", None)
+    if kind not in MODEL_KINDS:
+        raise ValueError(
+            "model: expected a posenet pose model (Nocs, DenseCoords or DirectPose), got "
+            f"{type(model).__name__}"
+        )
+    return kind
 
 
 def _synchronize(device: torch.device) -> None:

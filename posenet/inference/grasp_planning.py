@@ -20,7 +20,7 @@ category-level shape (:func:`posenet.grasp.transfer.category_grasps_to_camera`).
 Convention:
     Poses map CAD points to the camera (``x = R p + t``), NOCS poses map ``nocs - 0.5``
     (``x = s R q + t``). Planned grasps are in the camera frame and unlabelled: whether they hold
-    is decided on the object's true pose (:mod:`posenet.reports.grasp_scoring`).
+    is decided on the object's true pose (:mod:`posenet.evaluation.grasp_scoring`).
 """
 
 from __future__ import annotations

@@ -45,6 +45,7 @@ from posenet.assets.model import ObjectModel
 from posenet.atomic_io import write_atomic
 from posenet.geometry.checks import RESULTS_ROTATION_TOLERANCE, as_tensor, is_rotation_matrix
 from posenet.geometry.symmetry import Symmetry
+from posenet.inference.estimate import PoseEstimate
 from posenet.metrics.validation import check_finite, check_pose_arguments, check_shape
 
 __all__ = [
@@ -630,6 +631,30 @@ class BopResult:
         object.__setattr__(self, "time", float(self.time))
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
+
+    @classmethod
+    def from_estimate(cls, estimate: PoseEstimate, scene_id: int, im_id: int) -> BopResult:
+        """The row of a successful instance-level estimate (``key`` = obj_id) of image
+        ``(scene_id, im_id)``; a failed one has no row (BOP counts its target as a miss)."""
+        if not estimate.success:
+            raise ValueError("estimate: a failed estimate has no BOP row; leave it out")
+        if estimate.key is None:
+            raise ValueError("estimate: expected an instance-level estimate with an obj_id (key)")
+        return cls(
+            scene_id=scene_id,
+            im_id=im_id,
+            obj_id=estimate.key,
+            score=estimate.score,
+            R=estimate.R,
+            t=estimate.t,
+            time=estimate.image_time,
+        )
+
+    def to_estimate(self, image_id: str) -> PoseEstimate:
+        """The row as an estimate of image ``image_id`` (no box size: a row has none)."""
+        return PoseEstimate(R=self.R, t=self.t, scale=1.0, success=True, score=self.score).claim(
+            image_id, self.obj_id, self.time
+        )
 
 
 def _numbers(values: Iterable[float]) -> str:

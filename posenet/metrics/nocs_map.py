@@ -18,8 +18,8 @@ describes it, without the published defects of the original code unless asked fo
   images per class; the recall denominator is every ground truth of the class, so missed
   objects count. The mean is unweighted over the classes that have ground truths (the original
   code averages all six classes; the NOCS test sets contain all six).
-- A failed fit (flagged ``failed`` or with a non-finite pose) keeps its place in the ranking as
-  a false positive and is never matched.
+- A failed fit (``success=False``, ``"failed": true`` in a results file, or a non-finite pose)
+  keeps its place in the ranking as a false positive and is never matched.
 
 ``legacy=True`` reproduces two defects of the original code to compare with published numbers,
 and the result says ``mode == "legacy"``: (1) the 3D IoU of :func:`legacy_nocs_iou`, which takes
@@ -84,6 +84,7 @@ from posenet.geometry.checks import (
     nearest_rotation,
     orthogonality_error,
 )
+from posenet.inference.estimate import PoseEstimate
 from posenet.metrics.pose import symmetric_rotation_error
 
 __all__ = [
@@ -156,7 +157,9 @@ def _split_similarity(RT: Any, scales: Any) -> tuple[np.ndarray, np.ndarray, np.
     RT = _vector(RT, "RT", (4, 4))
     scales = _vector(scales, "scales", (3,))
     if not np.all(np.isfinite(RT)) or not np.all(np.isfinite(scales)):
-        raise ValueError("RT, scales: expected finite values (mark a failed fit with failed=True)")
+        raise ValueError(
+            "RT, scales: expected finite values (mark a failed fit with success=False)"
+        )
     det = np.linalg.det(RT[:3, :3])
     if det <= 0:
         raise ValueError(
@@ -176,7 +179,7 @@ class NocsPrediction:
         R: rotation of the object (NOCS) frame, shape (3, 3); NaN for a failed fit.
         t: box centre in the camera frame, metres, shape (3,).
         size: full box side lengths along the object axes, metres, shape (3,).
-        failed: the pose fit failed; the detection is then a false positive.
+        success: False when the pose fit failed; the detection is then a false positive.
     """
 
     class_id: int
@@ -184,7 +187,7 @@ class NocsPrediction:
     R: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
     t: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     size: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    failed: bool = False
+    success: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "class_id", _class_id(self.class_id))
@@ -194,7 +197,7 @@ class NocsPrediction:
         R = _vector(self.R, "R", (3, 3))
         t = _vector(self.t, "t", (3,))
         size = _vector(self.size, "size", (3,))
-        usable = not self.failed and all(np.all(np.isfinite(x)) for x in (R, t, size))
+        usable = self.success and all(np.all(np.isfinite(x)) for x in (R, t, size))
         if usable:
             R = _nearest_rotation(R, "R")
             if np.any(size <= 0):
@@ -204,7 +207,7 @@ class NocsPrediction:
         object.__setattr__(self, "R", R)
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "size", size)
-        object.__setattr__(self, "failed", not usable)
+        object.__setattr__(self, "success", bool(usable))
 
     @classmethod
     def from_similarity(
@@ -218,7 +221,33 @@ class NocsPrediction:
     @classmethod
     def failure(cls, class_id: int, score: float) -> NocsPrediction:
         """A detection whose pose fit failed."""
-        return cls(class_id=class_id, score=score, failed=True)
+        return cls(class_id=class_id, score=score, success=False)
+
+    @classmethod
+    def from_estimate(cls, estimate: PoseEstimate) -> NocsPrediction:
+        """The prediction of a category-level estimate (``key`` = class id, ``t`` the box
+        centre)."""
+        if estimate.key is None:
+            raise ValueError("estimate: expected a category-level estimate with a class id (key)")
+        if not estimate.success:
+            return cls.failure(estimate.key, estimate.score)
+        return cls(estimate.key, estimate.score, estimate.R, estimate.t, estimate.size)
+
+    def to_estimate(self, image_id: str) -> PoseEstimate:
+        """The prediction as an estimate of image ``image_id``; its scale is the box diagonal
+        (the NOCS normalisation), the only scale a results file carries."""
+        if not self.success:
+            return PoseEstimate.failure("failed in the results file", score=self.score).claim(
+                image_id, self.class_id
+            )
+        return PoseEstimate(
+            R=self.R,
+            t=self.t,
+            scale=float(np.linalg.norm(self.size)),
+            size=self.size,
+            success=True,
+            score=self.score,
+        ).claim(image_id, self.class_id)
 
 
 @dataclass(frozen=True, eq=False)
@@ -437,7 +466,7 @@ def _pairwise_ious(
         (n, i, j)
         for n, (preds, gts) in enumerate(groups)
         for i, p in enumerate(preds)
-        if not p.failed
+        if p.success
         for j, g in enumerate(gts)
         # Boxes whose bounding spheres do not meet have no overlap (the legacy IoU can be
         # positive for them, so it sees every pair).
@@ -481,7 +510,7 @@ def _pairwise_pose_errors(
     t_g = np.stack([g.t for g in gts])[None]
     with np.errstate(invalid="ignore"):
         centimetres = 100.0 * np.linalg.norm(t_p - t_g, axis=-1)
-    failed = np.array([p.failed for p in preds])[:, None]
+    failed = np.array([not p.success for p in preds])[:, None]
     degrees = np.where(failed, np.inf, degrees)
     centimetres = np.where(failed, np.inf, centimetres)
     return degrees, centimetres
@@ -804,7 +833,7 @@ def compute_nocs_map(
             pool.pose_matched.append(np.zeros((len(all_pose), len(preds)), dtype=bool))
             continue
         degrees, centimetres = _pairwise_pose_errors(preds, gts)
-        usable = np.array([not p.failed for p in preds])[None, :, None]
+        usable = np.array([p.success for p in preds])[None, :, None]
         pose_allowed = (
             (degrees[None] <= all_pose[:, 0, None, None])
             & (centimetres[None] <= all_pose[:, 1, None, None])
@@ -889,7 +918,7 @@ class NocsResultsError(ValueError):
 
 def _prediction_to_json(p: NocsPrediction) -> dict[str, Any]:
     entry: dict[str, Any] = {"class_id": p.class_id, "score": p.score}
-    if p.failed:
+    if not p.success:
         entry["failed"] = True
         return entry
     entry.update(R=p.R.tolist(), t=p.t.tolist(), size=p.size.tolist())

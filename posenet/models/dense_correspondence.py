@@ -84,6 +84,12 @@ class DenseCorrespondence(pl.LightningModule):
 
     frame: str = "extent"
 
+    @property
+    def pose_kind(self) -> str:
+        """What the estimator fits to the outputs: ``"nocs"`` (a similarity) or ``"coords"``
+        (a rigid pose) (:func:`posenet.inference.estimator.model_kind`)."""
+        return "nocs" if self.frame == "nocs" else "coords"
+
     def __init__(
         self,
         num_classes: int,

@@ -78,6 +78,10 @@ class DirectPose(pl.LightningModule):
             map, ``crop_size / stride`` squared cells, as one vector).
     """
 
+    pose_kind = "direct"
+    """What the estimator does with the outputs: nothing, they are a pose
+    (:func:`posenet.inference.estimator.model_kind`)."""
+
     def __init__(
         self,
         rotation: str = "rot6d",

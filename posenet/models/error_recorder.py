@@ -2,7 +2,7 @@
 
 The LightningModule's ``test_step`` returns a dict with ``rotation_error`` (radians, (B,)) and
 ``gt_angle`` (radians, (B,)); the callback gathers them over batches and processes and writes
-``test_errors.npz`` (:func:`posenet.reports.run_files.save_test_errors`) from rank zero.
+``test_errors.npz`` (:func:`posenet.run_files.save_test_errors`) from rank zero.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import lightning.pytorch as pl
 import torch
 from lightning.pytorch.callbacks import Callback
 
-from posenet.reports.run_files import save_test_errors
+from posenet.run_files import save_test_errors
 
 __all__ = ["TestErrorRecorder"]
 

@@ -50,8 +50,8 @@ def build_optimizer(
         raise ValueError(f"lr: expected a positive learning rate, got {lr}")
     parameters = list(parameters)
     # The fused kernel updates every tensor in one pass; torch's default on the CPU is a Python
-    # loop over tensors, which costs more than the update itself for small models (measured:
-    # the rotation auto-encoder's step 4.0 -> 3.5 ms).
+    # loop over tensors, which costs more than the update itself for small models such as the
+    # rotation auto-encoder.
     fused = fused and all(
         p.device.type in ("cpu", "cuda") and p.is_floating_point() for p in parameters
     )

@@ -28,6 +28,7 @@ class RotationHead(nn.Module):
         negative_slope: slope of the LeakyReLU activations.
 
     Example:
+        >>> import torch
         >>> head = RotationHead(9, "rot6d", hidden=(128, 128, 128))
         >>> head.to_matrix(head(torch.randn(2, 9))).shape
         torch.Size([2, 3, 3])

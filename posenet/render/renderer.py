@@ -157,8 +157,7 @@ class _Readback(Renderer):
             GL.glReadPixels(0, 0, width, height, fmt, GL.GL_UNSIGNED_BYTE), dtype=np.uint8
         )
         # OpenGL's rows run bottom-up. cv2.flip makes a contiguous top-down copy in one pass; a
-        # [::-1] view would make every later copy of a channel take numpy's slow strided path
-        # (2 ms for the RGB of a 640x480 RGBA image).
+        # [::-1] view would make every later copy of a channel take numpy's slow strided path.
         color = cv2.flip(color.reshape(height, width, channels), 0)
         if not label_pass:
             return color, None
@@ -176,6 +175,44 @@ class _Readback(Renderer):
         np.divide(near * far, depth, out=depth)
         depth[window == 1.0] = 0.0
         return color, depth
+
+
+class _OrderedScene(pyrender.Scene):
+    """pyrender's Scene, its lights and meshes iterated in the order they were added.
+
+    pyrender keeps them in Python sets of nodes, hashed by memory address, and binds the lights to
+    the shader's arrays in that order: the lit pass sums the lights in another order in another
+    process, and a few pixels differ by one grey level between two runs of the same seed. In
+    insertion order (the scene description's), the same scene gives the same bytes in any
+    process, whatever the memory layout or ``PYTHONHASHSEED``; the mesh order breaks ties in
+    :meth:`_Readback._sorted_mesh_nodes` the same way.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        # Node -> None: a dict keeps insertion order and finds a node in O(1) for removal.
+        self._order: dict[pyrender.Node, None] = {}
+        super().__init__(**kwargs)
+
+    def add_node(self, node: pyrender.Node, parent_node: pyrender.Node | None = None) -> None:
+        super().add_node(node, parent_node=parent_node)
+        self._order[node] = None
+
+    def _remove_node(self, node: pyrender.Node) -> None:
+        # pyrender removes a node's children through this method too.
+        super()._remove_node(node)
+        self._order.pop(node, None)
+
+    def clear(self) -> None:
+        super().clear()
+        self._order = {}
+
+    @property
+    def light_nodes(self) -> list[pyrender.Node]:
+        return [node for node in self._order if node.light is not None]
+
+    @property
+    def mesh_nodes(self) -> list[pyrender.Node]:
+        return [node for node in self._order if node.mesh is not None]
 
 
 @dataclass
@@ -393,7 +430,7 @@ class SceneRenderer:
         self._reset_scene()
 
     def _reset_scene(self) -> None:
-        self._scene = pyrender.Scene(bg_color=(0.0, 0.0, 0.0, 0.0))
+        self._scene = _OrderedScene(bg_color=(0.0, 0.0, 0.0, 0.0))
         self._camera = pyrender.IntrinsicsCamera(
             fx=1.0, fy=1.0, cx=0.0, cy=0.0, znear=self.znear, zfar=self.zfar
         )
@@ -622,7 +659,7 @@ class SceneRenderer:
         rgb = cv2.add(cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB), behind)
         if antialiasing == "edges":
             edges = cv2.dilate(_edges(labels).astype(np.uint8), np.ones((2, 2), np.uint8))
-            # A masked copy, not boolean indexing, which scans the whole mask twice (2 ms).
+            # A masked copy, not boolean indexing, which scans the whole mask twice.
             rgb = cv2.copyTo(cv2.GaussianBlur(rgb, (3, 3), 0.7), edges, rgb)
         return rgb
 

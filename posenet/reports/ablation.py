@@ -3,7 +3,7 @@
     python -m posenet.reports.ablation multirun/rotation_sanity/<date_time> [--output DIR]
 
 Reads every run below the multirun directory that left ``test_errors.npz`` and ``config.yaml``
-(:mod:`posenet.reports.run_files`) and writes, into the multirun directory unless ``--output``
+(:mod:`posenet.run_files`) and writes, into the multirun directory unless ``--output``
 says otherwise:
 
 - ``summary.md``: per representation the mean, median, p90, p99 and max rotation error (degrees)
@@ -14,7 +14,10 @@ says otherwise:
 - ``error_vs_angle.png``: mean and max error against the ground-truth rotation angle.
 
 Runs of different experiments (``name``), losses (``model.loss``) or test sets are refused: their
-errors cannot be compared.
+errors cannot be compared. Duplicated runs are refused too, naming both folders: two runs with the
+same resolved configuration (seed included; ``paths`` and ``ckpt_path`` aside), or with identical
+test errors, are one run counted twice (a copied folder, a sweep repeated under one parent), and
+counting them as two seeds would understate the spread.
 
 Convention:
     Percentiles use numpy's linear interpolation. The std over runs is the sample standard
@@ -25,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import io
 import json
 import sys
@@ -34,10 +38,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from posenet.atomic_io import write_atomic
 from posenet.geometry.rotations import REPRESENTATIONS
-from posenet.reports.run_files import (
+from posenet.run_files import (
     CONFIG_FILE,
     TEST_ERRORS_FILE,
     load_run_config,
@@ -49,6 +54,7 @@ __all__ = [
     "RunRecord",
     "AblationSummary",
     "MixedRunsError",
+    "DuplicateRunsError",
     "error_statistics",
     "find_runs",
     "summarize_runs",
@@ -72,6 +78,15 @@ class MixedRunsError(ValueError):
     """The runs of a directory come from different experiments, losses or test sets."""
 
 
+class DuplicateRunsError(ValueError):
+    """Two runs of a directory are the same run: same configuration, or identical test errors."""
+
+
+# Where a run's configuration may differ from a copy of it: the paths (its own directory) and the
+# checkpoint it resumed from.
+_RUN_LOCAL_KEYS = ("paths", "ckpt_path")
+
+
 @dataclass
 class RunRecord:
     """One run of the sweep.
@@ -84,6 +99,8 @@ class RunRecord:
         seed: the run's ``seed``.
         errors: rotation error per test sample, radians, shape (N,).
         gt_angles: ground-truth rotation angle per test sample, radians, shape (N,).
+        config_digest: SHA-256 of the resolved configuration without ``paths`` and
+            ``ckpt_path``, or None (not compared).
     """
 
     path: Path
@@ -93,6 +110,7 @@ class RunRecord:
     seed: int
     errors: np.ndarray
     gt_angles: np.ndarray
+    config_digest: str | None = None
 
 
 @dataclass
@@ -154,6 +172,13 @@ def _config_value(config: Any, dotted: str, path: Path) -> Any:
     return node
 
 
+def _config_digest(config: Any) -> str:
+    plain = OmegaConf.to_container(config, resolve=False)
+    for key in _RUN_LOCAL_KEYS:
+        plain.pop(key, None)
+    return hashlib.sha256(json.dumps(plain, sort_keys=True, default=str).encode()).hexdigest()
+
+
 def find_runs(directory: str | Path) -> tuple[list[RunRecord], list[Path]]:
     """The finished runs below ``directory`` and the run directories without test errors.
 
@@ -189,6 +214,7 @@ def find_runs(directory: str | Path) -> tuple[list[RunRecord], list[Path]]:
                 seed=int(_config_value(config, "seed", config_path)),
                 errors=errors,
                 gt_angles=gt_angles,
+                config_digest=_config_digest(config),
             )
         )
     if not runs:
@@ -209,6 +235,29 @@ def _refuse_mixed(runs: Sequence[RunRecord], attribute: str, what: str) -> Any:
     return values.pop()
 
 
+def _refuse_duplicates(runs: Sequence[RunRecord]) -> None:
+    """Raise :class:`DuplicateRunsError` naming the first two runs that are one run twice."""
+    earlier: list[tuple[RunRecord, dict[str, str]]] = []
+    for run in sorted(runs, key=lambda r: str(r.path)):
+        arrays = (np.asarray(run.errors, np.float64), np.asarray(run.gt_angles, np.float64))
+        keys = {} if run.config_digest is None else {"config": run.config_digest}
+        keys["errors"] = hashlib.sha256(b"".join(a.tobytes() for a in arrays)).hexdigest()
+        for first, first_keys in earlier:
+            same = [name for name, value in keys.items() if first_keys.get(name) == value]
+            if same:
+                reasons = {
+                    "config": f"the same configuration (seed {run.seed})",
+                    "errors": f"identical {TEST_ERRORS_FILE}",
+                }
+                raise DuplicateRunsError(
+                    f"runs: {first.path} and {run.path} are one run twice "
+                    f"({', '.join(reasons[name] for name in same)}), a copied folder or a "
+                    "repeated sweep; it would count as another seed and understate the spread: "
+                    "remove one of them, or summarise the sweeps one at a time"
+                )
+        earlier.append((run, keys))
+
+
 def _representation_order(name: str) -> tuple[int, str]:
     order = list(REPRESENTATIONS)
     return (order.index(name) if name in order else len(order), name)
@@ -222,7 +271,8 @@ def summarize_runs(runs: Sequence[RunRecord], skipped: Sequence[Path] = ()) -> A
         skipped: unfinished run directories, only listed.
 
     Returns:
-        the summary; raises :class:`MixedRunsError` (a ValueError) for mixed runs.
+        the summary; raises :class:`MixedRunsError` (a ValueError) for mixed runs and
+        :class:`DuplicateRunsError` (a ValueError) for a run that is there twice.
     """
     if not runs:
         raise ValueError("runs: expected at least one run, got none")
@@ -233,6 +283,7 @@ def summarize_runs(runs: Sequence[RunRecord], skipped: Sequence[Path] = ()) -> A
         raise MixedRunsError(
             f"runs: expected the same test set for all runs, got sizes {sorted(sizes)}"
         )
+    _refuse_duplicates(runs)
     ordered = sorted(
         runs, key=lambda run: (_representation_order(run.representation), run.seed, str(run.path))
     )

@@ -87,17 +87,17 @@ def test_bad_units(unit):
 def test_glb_scene_concatenated_in_scene_transforms(tmp_path):
     scene = trimesh.Scene()
     shift = np.eye(4)
-    shift[:3, 3] = [1.0, 0.0, 0.0]
+    shift[:3, 3] = [0.5, 0.0, 0.0]
     scene.add_geometry(_box(), node_name="box", geom_name="box", transform=shift)
     # A quarter turn about z maps the box's x extent onto y.
     turn = trimesh.transformations.rotation_matrix(np.pi / 2, (0.0, 0.0, 1.0))
-    turn[:3, 3] = [0.0, 3.0, 0.0]
+    turn[:3, 3] = [0.0, 1.0, 0.0]
     scene.add_geometry(_box(), node_name="turned", geom_name="box2", transform=turn)
     model = load_mesh(_write(scene, tmp_path / "scene.glb"))
     parts = sorted(model.mesh.split(only_watertight=False), key=lambda m: m.bounds[0, 1])
     assert len(parts) == 2
     np.testing.assert_allclose(
-        parts[0].bounds.mean(axis=0), BOX_CENTER + [1.0, 0.0, 0.0], atol=1e-6
+        parts[0].bounds.mean(axis=0), BOX_CENTER + [0.5, 0.0, 0.0], atol=1e-6
     )
     np.testing.assert_allclose(parts[0].extents, BOX_EXTENTS, atol=1e-6)
     np.testing.assert_allclose(parts[1].extents, BOX_EXTENTS[[1, 0, 2]], atol=1e-6)
@@ -185,7 +185,7 @@ def test_missing_and_unsupported_files(tmp_path):
 # ----------------------------------------------------------------------------- folders
 def test_folder_sorted_by_name_with_ids_in_order(tmp_path):
     for name, scale in [("b_cup.stl", 2.0), ("a_box.obj", 1.0), ("c_part.glb", 3.0)]:
-        _write(_box(scale), tmp_path / name)
+        _write(_box(100.0 * scale), tmp_path / name)  # in centimetres
     (tmp_path / "a_box.mtl").write_text("newmtl none\n")
     (tmp_path / "notes.txt").write_text("not a mesh")
     (tmp_path / "._a_box.obj").write_bytes(b"\x00\x05resource fork")
@@ -196,7 +196,7 @@ def test_folder_sorted_by_name_with_ids_in_order(tmp_path):
     assert [m.name for m in models] == ["a_box", "b_cup", "c_part"]
     assert [m.obj_id for m in models] == [1, 2, 3]
     for model, scale in zip(models, [1.0, 2.0, 3.0], strict=True):
-        np.testing.assert_allclose(model.extents, 0.01 * scale * BOX_EXTENTS, rtol=1e-6)
+        np.testing.assert_allclose(model.extents, scale * BOX_EXTENTS, rtol=1e-6)
     assert [m.symmetry.kind for m in models] == ["none", "continuous", "none"]
 
 

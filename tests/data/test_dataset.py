@@ -154,7 +154,7 @@ def test_reading_a_dataset_loads_no_renderer(tiny_dataset):
     import sys
 
     code = (
-        "import sys\nfrom posenet.data import SceneDataset\nimport posenet.data.bop_format\n"
+        "import sys\nfrom posenet.data import SceneDataset\nimport posenet.data.bop_reader\n"
         f"SceneDataset({str(tiny_dataset)!r})[0]\n"
         "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules, 'renderer loaded'\n"
     )

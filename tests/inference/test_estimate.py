@@ -19,8 +19,10 @@ def test_a_failed_estimate_carries_no_pose_never_an_identity():
     assert (
         np.isnan(estimate.R).all() and np.isnan(estimate.t).all() and np.isnan(estimate.size).all()
     )
-    assert math.isnan(estimate.scale) and estimate.score == 0.0 and not estimate.refined
+    assert math.isnan(estimate.scale) and not estimate.refined
     assert np.isnan(estimate.transform[:3]).all()
+    # The score stays: a failed detection is ranked by it as a false positive (NOCS mAP).
+    assert estimate.score == 0.7 and PoseEstimate.failure("no inliers").score == 0.0
 
 
 def test_a_successful_estimate_keeps_its_similarity_transform():

@@ -232,7 +232,7 @@ def test_failed_fit_is_a_false_positive_and_lowers_recall():
     gt = NocsGroundTruth(LAPTOP, np.eye(3), np.array([0.0, 0.0, 0.8]), CUBE)
     failed = NocsPrediction.failure(LAPTOP, 0.9)
     nan_pose = NocsPrediction(LAPTOP, 0.95, np.full((3, 3), np.nan), gt.t, gt.size)
-    assert nan_pose.failed
+    assert not nan_pose.success
     good = as_prediction(gt, 0.5)
     only_failed = compute_nocs_map({"a": [failed]}, {"a": [gt]}).summary()
     assert all(v == 0.0 for v in only_failed.values())
@@ -343,7 +343,7 @@ def test_results_json_round_trip_and_formats(tmp_path):
     payload = json.loads(path.read_text())
     assert payload["format"] == NOCS_RESULTS_FORMAT and set(payload["images"]) == set(ground_truths)
     preds_back, gts_back = read_nocs_results(path)
-    assert preds_back["s1/0002"] == [] and preds_back["s1/0001"][-1].failed
+    assert preds_back["s1/0002"] == [] and not preds_back["s1/0001"][-1].success
     first = preds_back["s1/0001"][0]
     np.testing.assert_allclose(first.R, predictions["s1/0001"][0].R, atol=1e-15)
     assert [g.handle_visible for g in gts_back["s1/0001"]] == [
@@ -382,7 +382,7 @@ def test_results_json_round_trip_and_formats(tmp_path):
     preds_rt, _ = read_nocs_results(tmp_path / "rt.json")
     rt, failed = preds_rt["x"]
     np.testing.assert_allclose(rt.size, [0.1, 0.05, 0.1])
-    assert failed.failed
+    assert not failed.success
 
 
 @pytest.mark.parametrize(

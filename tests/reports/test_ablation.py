@@ -1,5 +1,6 @@
 import csv
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from posenet.reports.ablation import (
+    DuplicateRunsError,
     MixedRunsError,
     error_statistics,
     find_runs,
@@ -16,7 +18,7 @@ from posenet.reports.ablation import (
     summarize_runs,
     write_summary,
 )
-from posenet.reports.run_files import load_test_errors, save_test_errors
+from posenet.run_files import load_test_errors, save_test_errors
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -106,6 +108,57 @@ def test_summary_refuses_different_test_sets(tmp_path):
     _fake_run(tmp_path / "0", "rot6d", 0, [1.0, 2.0])
     _fake_run(tmp_path / "1", "rot9d", 0, [1.0, 2.0, 3.0])
     with pytest.raises(MixedRunsError, match="test set"):
+        summarize_runs(find_runs(tmp_path)[0])
+
+
+def test_a_copied_run_folder_is_refused_naming_both_folders(tmp_path):
+    _fake_run(tmp_path / "0", "rot6d", 0, [1.0, 2.0, 3.0])
+    _fake_run(tmp_path / "1", "rot6d", 1, [2.0, 3.0, 5.0])
+    shutil.copytree(tmp_path / "1", tmp_path / "1 copy")
+    # Counted as a third seed, the copy would shrink the std of the mean error from 1.178 deg
+    # (runs 2.0 and 3.333) to 0.770 deg.
+    with pytest.raises(DuplicateRunsError) as info:
+        summarize_runs(find_runs(tmp_path)[0])
+    message = str(info.value)
+    assert f"{tmp_path / '1'} and {tmp_path / '1 copy'}" in message
+    assert "the same configuration (seed 1)" in message
+    assert main([str(tmp_path)]) == 2
+    assert not (tmp_path / "summary.json").exists()
+
+
+def _sweep_run(directory: Path, seed: int, errors_deg) -> None:
+    """A run as train.py writes it: the resolved config names the run's own directory."""
+    directory.mkdir(parents=True)
+    config = {
+        "name": "rotation_sanity",
+        "seed": seed,
+        "model": {"rotation": "rot6d", "loss": "chordal"},
+        "paths": {"output_dir": str(directory)},
+    }
+    OmegaConf.save(OmegaConf.create(config), directory / "config.yaml")
+    errors = np.deg2rad(np.asarray(errors_deg, dtype=np.float64))
+    save_test_errors(directory / "test_errors.npz", errors, np.linspace(0.0, np.pi, errors.size))
+
+
+def test_two_identical_sweeps_under_one_parent_are_refused(tmp_path):
+    # The second sweep repeats the first's configurations (only its directories differ); its
+    # errors differ a little, as a nondeterministic GPU run's would.
+    for sweep, shift in (("2025-01-01_10-00-00", 0.0), ("2025-01-01_11-00-00", 0.5)):
+        for seed in (0, 1):
+            _sweep_run(tmp_path / sweep / str(seed), seed, [1.0 + seed + shift, 4.0, 9.0])
+    with pytest.raises(DuplicateRunsError) as info:
+        summarize_runs(find_runs(tmp_path)[0])
+    first = tmp_path / "2025-01-01_10-00-00" / "0"
+    second = tmp_path / "2025-01-01_11-00-00" / "0"
+    assert f"{first} and {second}" in str(info.value) and "seed 0" in str(info.value)
+    # Each sweep alone is summarised.
+    assert summarize_runs(find_runs(tmp_path / "2025-01-01_10-00-00")[0]).rows[0]["runs"] == 2
+
+
+def test_identical_test_errors_are_refused_even_under_an_edited_config(tmp_path):
+    _fake_run(tmp_path / "a", "rot6d", 0, [1.0, 2.0, 3.0])
+    _fake_run(tmp_path / "b", "rot6d", 7, [1.0, 2.0, 3.0])  # a copy whose seed was edited
+    with pytest.raises(DuplicateRunsError, match=r"/a and .*/b are one run twice \(identical"):
         summarize_runs(find_runs(tmp_path)[0])
 
 

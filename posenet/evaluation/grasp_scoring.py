@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from posenet.assets.model import ObjectModel
+from posenet.evaluation.scoring import EvaluationImage, TargetObject
 from posenet.grasp.collision import SupportPlane
 from posenet.grasp.evaluation import (
     executed_grasp_success,
@@ -42,8 +43,8 @@ from posenet.grasp.evaluation import (
 )
 from posenet.grasp.grasps import Grasps
 from posenet.grasp.quality import FRICTION_GRID
+from posenet.inference.estimate import PoseEstimate
 from posenet.inference.grasp_planning import GraspLibrary, plan_grasps, top_grasps
-from posenet.reports.evaluation_scoring import EvaluationImage, ObjectEstimate, TargetObject
 
 __all__ = ["GraspEvaluation", "score_grasps"]
 
@@ -157,7 +158,7 @@ def _support_plane(
 
 def score_grasps(
     images: Sequence[EvaluationImage],
-    estimates: Sequence[ObjectEstimate],
+    estimates: Sequence[PoseEstimate],
     matches: Mapping[str, np.ndarray],
     target_errors: Mapping[str, np.ndarray],
     models: Mapping[int, ObjectModel],
@@ -178,7 +179,7 @@ def score_grasps(
         images: the evaluated images.
         estimates: the estimates (CAD poses at instance level, NOCS poses at category level).
         matches: image id -> associated estimate index per target (-1: miss), as
-            :func:`posenet.reports.evaluation_scoring.associate` gives it.
+            :func:`posenet.evaluation.scoring.associate` gives it.
         target_errors: ``rotation``, ``translation`` and ``add_s`` errors per target in the
             order of the images' targets, (T,) each (inf for a miss; ADD(-S) may be all inf at
             category level, where it is not computed).
@@ -226,7 +227,7 @@ def score_grasps(
         grasps = ranked[shape.obj_id, on_table]
         if len(grasps) == 0:
             continue
-        scale = estimate.nocs_scale if level == "category" else 1.0
+        scale = estimate.scale if level == "category" else 1.0
         start = timer()
         planned, fits = plan_grasps(
             grasps, estimate.R, estimate.t, scale=scale, level=level, shape=shape

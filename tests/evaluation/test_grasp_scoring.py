@@ -1,16 +1,16 @@
 import numpy as np
 import pytest
+from claimed import claimed
 from scipy.spatial.transform import Rotation
 
 from posenet.assets.procedural import make_instance
-from posenet.inference.grasp_planning import GraspLibrary, top_grasps
-from posenet.reports.evaluation_scoring import (
+from posenet.evaluation.grasp_scoring import score_grasps
+from posenet.evaluation.scoring import (
     EvaluationImage,
-    ObjectEstimate,
     TargetObject,
     associate,
 )
-from posenet.reports.grasp_scoring import score_grasps
+from posenet.inference.grasp_planning import GraspLibrary, top_grasps
 
 K = np.array([[500.0, 0.0, 319.5], [0.0, 500.0, 239.5], [0.0, 0.0, 1.0]])
 
@@ -57,7 +57,7 @@ def test_exact_poses_keep_every_top_grasp_and_misses_count_as_failures(scene):
     target = image.targets[0]
     result = _score(
         scene,
-        [ObjectEstimate("000000", model.obj_id, 1.0, target.R, target.t)],
+        [claimed("000000", model.obj_id, 1.0, target.R, target.t)],
         draw_images=["000000"],
     )
     top = top_grasps(library.grasps(model), 5, use_plane=True)
@@ -77,11 +77,9 @@ def test_exact_poses_keep_every_top_grasp_and_misses_count_as_failures(scene):
 def test_a_twenty_degree_rotation_error_lowers_grasp_success(scene):
     model, image, _ = scene
     target = image.targets[0]
-    exact = _score(
-        scene, [ObjectEstimate("000000", model.obj_id, 1.0, target.R, target.t)]
-    ).summary()
+    exact = _score(scene, [claimed("000000", model.obj_id, 1.0, target.R, target.t)]).summary()
     tilted = target.R @ Rotation.from_euler("z", 20, degrees=True).as_matrix()
-    wrong = _score(scene, [ObjectEstimate("000000", model.obj_id, 1.0, tilted, target.t)]).summary()
+    wrong = _score(scene, [claimed("000000", model.obj_id, 1.0, tilted, target.t)]).summary()
     assert wrong["success_rate"][-1] < exact["success_rate"][-1]
 
 

@@ -3,13 +3,12 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from claimed import claimed
 from scipy.spatial.transform import Rotation
 
 from posenet.assets.model import ObjectModel
-from posenet.geometry.symmetry import Symmetry
-from posenet.reports.evaluation_scoring import (
+from posenet.evaluation.scoring import (
     EvaluationImage,
-    ObjectEstimate,
     TargetObject,
     associate,
     evaluation_image,
@@ -17,6 +16,7 @@ from posenet.reports.evaluation_scoring import (
     score_categories,
     score_instances,
 )
+from posenet.geometry.symmetry import Symmetry
 
 BOX = ObjectModel("box", 1, trimesh.creation.box((0.1, 0.06, 0.04)))
 CAN = ObjectModel(
@@ -66,15 +66,11 @@ def test_association_pairs_nearest_targets_keeps_the_top_estimates_and_skips_fai
     )
     image = _image([a, b])
     estimates = [
-        ObjectEstimate("000000", 1, 0.9, np.eye(3), np.array([0.19, 0.0, 1.0])),  # near b
-        ObjectEstimate(
-            "000000", 1, 0.2, np.eye(3), np.array([0.0, 0.01, 1.0])
-        ),  # third by score: dropped
-        ObjectEstimate("000000", 1, 0.95, success=False),  # failed: never matched
-        ObjectEstimate(
-            "000000", 1, 0.5, np.eye(3), np.array([0.18, 0.0, 1.0])
-        ),  # b taken: goes to a
-        ObjectEstimate(
+        claimed("000000", 1, 0.9, np.eye(3), np.array([0.19, 0.0, 1.0])),  # near b
+        claimed("000000", 1, 0.2, np.eye(3), np.array([0.0, 0.01, 1.0])),  # third by score: dropped
+        claimed("000000", 1, 0.95, success=False),  # failed: never matched
+        claimed("000000", 1, 0.5, np.eye(3), np.array([0.18, 0.0, 1.0])),  # b taken: goes to a
+        claimed(
             "000000", 2, 0.99, np.eye(3), np.array([0.0, 0.0, 1.0])
         ),  # an object not in the image
     ]
@@ -88,7 +84,7 @@ def test_instance_errors_match_hand_computed_values():
     t = np.array([0.05, -0.02, 0.8])
     shift = np.array([0.01, 0.0, 0.0])
     image = _image([_target(1, R, t)])
-    evaluation = score_instances([image], [ObjectEstimate("000000", 1, 0.7, R, t + shift)], MODELS)
+    evaluation = score_instances([image], [claimed("000000", 1, 0.7, R, t + shift)], MODELS)
     np.testing.assert_allclose(evaluation.translation_error, [0.01])
     np.testing.assert_allclose(evaluation.rotation_error, [0.0], atol=1e-7)
     np.testing.assert_allclose(evaluation.add_s_error, [0.01])  # every point moves by the shift
@@ -108,7 +104,7 @@ def test_a_symmetric_object_turned_about_its_axis_has_no_rotation_error():
     t = np.array([0.0, 0.0, 0.7])
     turned = R @ Rotation.from_rotvec([0.0, 0.0, math.radians(40)]).as_matrix()
     evaluation = score_instances(
-        [_image([_target(2, R, t)])], [ObjectEstimate("000000", 2, 1.0, turned, t)], MODELS
+        [_image([_target(2, R, t)])], [claimed("000000", 2, 1.0, turned, t)], MODELS
     )
     assert evaluation.rotation_error[0] < 1e-6
     assert evaluation.symmetric[0] and evaluation.add_s_error[0] < 0.003  # nearest sample point
@@ -125,8 +121,8 @@ def test_misses_count_in_every_recall_and_in_the_precision_recall_curve():
         ]
     )
     estimates = [
-        ObjectEstimate("000000", 1, 0.9, R, t),  # correct
-        ObjectEstimate("000000", 1, 0.4, R, t + [0.35, 0, 0]),  # 5 cm off: wrong
+        claimed("000000", 1, 0.9, R, t),  # correct
+        claimed("000000", 1, 0.4, R, t + [0.35, 0, 0]),  # 5 cm off: wrong
     ]
     evaluation = score_instances([image], estimates, MODELS)
     summary = evaluation.summary()
@@ -148,9 +144,7 @@ def test_two_laptops_one_perfect_detection_through_the_scoring_path():
         _target(1, R, [0.0, 0.0, 1.0], class_id=5, extents=(0.3, 0.2, 0.25)),
         _target(1, R, [0.5, 0.0, 1.5], class_id=5, extents=(0.3, 0.2, 0.25), instance_id=2),
     ]
-    estimate = ObjectEstimate(
-        "000000", 5, 0.9, R, np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.2, 0.25])
-    )
+    estimate = claimed("000000", 5, 0.9, R, np.array([0.0, 0.0, 1.0]), np.array([0.3, 0.2, 0.25]))
     evaluation = score_categories([_image(targets)], [estimate])
     summary = evaluation.summary()
     assert summary["exact"]["3D50"] == pytest.approx(0.5) and summary["exact"][
@@ -172,7 +166,7 @@ def test_category_errors_use_the_y_axis_for_symmetric_targets_and_hidden_mug_han
         _target(1, R, [0.6, 0, 1.0], class_id=6, instance_id=3, handle_visible=True),
     ]  # mug, handle seen
     estimates = [
-        ObjectEstimate("000000", t.class_id, 1.0, about_y, t.box_center, t.extents) for t in targets
+        claimed("000000", t.class_id, 1.0, about_y, t.box_center, t.extents) for t in targets
     ]
     evaluation = score_categories([_image(targets)], estimates)
     np.testing.assert_allclose(evaluation.rotation_error, [0.0, 0.0, 1.2], atol=1e-7)
@@ -200,10 +194,38 @@ def test_scoring_refuses_what_it_cannot_score():
         associate([], [], "scene")
 
 
-def test_nocs_scale_is_the_fitted_one_or_the_box_diagonal():
+def test_results_rows_become_claimed_estimates_and_back():
+    from posenet.metrics.bop import BopResult
+    from posenet.metrics.nocs_map import NocsPrediction
+
     box = np.array([0.3, 0.4, 1.2])
-    assert ObjectEstimate("0", 5, 1.0, size=box).nocs_scale == pytest.approx(1.3)
-    assert ObjectEstimate("0", 5, 1.0, size=box, scale=1.25).nocs_scale == 1.25
+    nocs = NocsPrediction(5, 0.8, np.eye(3), np.array([0.0, 0.0, 1.0]), box).to_estimate("x")
+    # A results file has the box only; its NOCS scale is the box's diagonal, sqrt(1.69) = 1.3.
+    assert (nocs.image_id, nocs.key, nocs.success) == ("x", 5, True)
+    assert nocs.scale == pytest.approx(1.3)
+    back = NocsPrediction.from_estimate(nocs)
+    np.testing.assert_array_equal(back.size, box)
+    assert back.success
+    failed = NocsPrediction.failure(6, 0.4).to_estimate("x")
+    assert not failed.success and failed.score == 0.4 and failed.key == 6
+    assert not NocsPrediction.from_estimate(failed).success
+    row = BopResult(3, 7, 2, 0.5, np.eye(3), np.array([0.0, 0.1, 1.0]), time=0.25)
+    estimate = row.to_estimate("000003_000007")
+    assert (estimate.key, estimate.image_time, estimate.scale) == (2, 0.25, 1.0)
+    assert np.all(np.isnan(estimate.size))
+    again = BopResult.from_estimate(estimate, 3, 7)
+    assert (again.obj_id, again.time, again.score) == (2, 0.25, 0.5)
+    np.testing.assert_array_equal(again.t, row.t)
+    with pytest.raises(ValueError, match="failed estimate has no BOP row"):
+        BopResult.from_estimate(failed, 0, 0)
+
+
+def test_association_refuses_estimates_that_name_no_image():
+    from posenet.inference.estimate import PoseEstimate
+
+    anonymous = PoseEstimate(R=np.eye(3), t=np.ones(3), scale=1.0, size=np.ones(3), success=True)
+    with pytest.raises(ValueError, match="claim"):
+        associate([_image([])], [anonymous], "instance")
 
 
 def _turned(R, angle, axis=(0.0, 0.0, 1.0)):
@@ -219,7 +241,7 @@ def test_bop_errors_run_over_the_mesh_vertices_and_add_s_over_the_sampled_points
     R, t, theta = np.eye(3), np.array([0.0, 0.0, 0.8]), 0.2
     axis = np.array([0.0, 1.0, 1.0]) / math.sqrt(2.0)
     image = _image([_target(1, R, t)])
-    estimates = [ObjectEstimate("000000", 1, 1.0, _turned(R, theta, axis), t)]
+    estimates = [claimed("000000", 1, 1.0, _turned(R, theta, axis), t)]
     chord = 2.0 * math.sin(theta / 2.0)
     corner = math.sqrt(0.05**2 + 0.03**2 + 0.02**2 - 0.01**2 / 2.0)
     samples = BOX.sample_points(1000, seed=1)
@@ -253,7 +275,7 @@ def test_continuous_symmetries_are_discretised_by_the_bop_toolkits_step(max_sym_
     R = Rotation.from_euler("xyz", [0.4, 0.1, -0.3]).as_matrix()
     t = np.array([0.02, 0.0, 0.7])
     image = _image([_target(2, R, t)])
-    estimates = [ObjectEstimate("000000", 2, 1.0, _turned(R, 0.1), t)]
+    estimates = [claimed("000000", 2, 1.0, _turned(R, 0.1), t)]
     options = {} if max_sym_disc_step is None else {"max_sym_disc_step": max_sym_disc_step}
     evaluation = score_instances([image], estimates, MODELS, **options)
     step = 2.0 * math.pi / steps
@@ -278,7 +300,7 @@ def test_vsd_is_optional_and_turns_ar_into_the_mean_of_three():
     R, t = np.eye(3), np.array([0.0, 0.0, 0.8])
     dz = 0.12 * BOX.diameter
     image = _image([_target(1, R, t)])
-    estimates = [ObjectEstimate("000000", 1, 1.0, R, t + [0.0, 0.0, dz])]
+    estimates = [claimed("000000", 1, 1.0, R, t + [0.0, 0.0, dz])]
     observed = _square_depth(BOX, R, t, K, image.image_size)
     seen = []
 
@@ -312,7 +334,7 @@ def test_vsd_through_the_renderer_counts_a_hidden_target_and_a_miss_as_errors():
     image = _image(targets)
     seen = render_model_depth(BOX, R, positions[0], K, image.image_size)
     observed = np.where(seen > 0, seen, np.float32(0.5))
-    estimates = [ObjectEstimate("000000", 1, 1.0, R, p) for p in positions[:2]]
+    estimates = [claimed("000000", 1, 1.0, R, p) for p in positions[:2]]
     evaluation = score_instances(
         [image], estimates, MODELS, observed_depth=lambda evaluated: observed
     )
@@ -348,7 +370,7 @@ def test_bop_options_refuse_bad_values():
         score_instances([image], [], MODELS, bop_points="mesh")
     with pytest.raises(ValueError, match="max_sym_disc_step"):
         score_instances([image], [], MODELS, max_sym_disc_step=0.0)
-    estimate = ObjectEstimate("000000", 1, 1.0, np.eye(3), np.array([0.0, 0.0, 1.0]))
+    estimate = claimed("000000", 1, 1.0, np.eye(3), np.array([0.0, 0.0, 1.0]))
     with pytest.raises(ValueError, match=r"observed_depth: expected a \(480, 640\) depth map"):
         score_instances(
             [image],

@@ -33,16 +33,16 @@ import cv2
 import numpy as np
 
 from posenet.atomic_io import write_atomic
-from posenet.geometry.boxes import box_corners
-from posenet.geometry.camera import project_points
-from posenet.metrics.bop import MSPD_THRESHOLDS, MSSD_THRESHOLDS
-from posenet.reports.evaluation_scoring import (
+from posenet.evaluation.grasp_scoring import GraspEvaluation
+from posenet.evaluation.scoring import (
     CategoryEvaluation,
     EvaluationImage,
     InstanceEvaluation,
-    ObjectEstimate,
 )
-from posenet.reports.grasp_scoring import GraspEvaluation
+from posenet.geometry.boxes import box_corners
+from posenet.geometry.camera import project_points
+from posenet.inference.estimate import PoseEstimate
+from posenet.metrics.bop import MSPD_THRESHOLDS, MSSD_THRESHOLDS
 
 __all__ = [
     "METRICS_FILE",
@@ -453,7 +453,7 @@ def _box_pose(R: np.ndarray, center: np.ndarray) -> np.ndarray:
 
 def qualitative_boxes(
     image: EvaluationImage,
-    estimates: Sequence[ObjectEstimate],
+    estimates: Sequence[PoseEstimate],
     level: str,
     models: Mapping[int, Any] | None = None,
 ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray]]:

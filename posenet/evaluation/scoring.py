@@ -43,9 +43,8 @@ Convention:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -55,6 +54,7 @@ from posenet.assets.categories import CATEGORY_IDS
 from posenet.assets.model import ObjectModel
 from posenet.geometry.checks import RESULTS_ROTATION_TOLERANCE, is_rotation_matrix, nearest_rotation
 from posenet.geometry.symmetry import Symmetry
+from posenet.inference.estimate import PoseEstimate
 from posenet.metrics.bop import (
     BOP_MAX_SYM_DISC_STEP,
     BOP_POINT_SOURCES,
@@ -89,7 +89,6 @@ __all__ = [
     "DepthRenderer",
     "EvaluationImage",
     "InstanceEvaluation",
-    "ObjectEstimate",
     "TargetObject",
     "associate",
     "evaluation_image",
@@ -103,7 +102,7 @@ MODEL_POINTS = 1000
 """Surface points sampled per model (seed = obj_id) for ADD(-S), and for MSSD and MSPD with
 ``bop_points="sampled"`` (by default they use the mesh vertices, as BOP)."""
 IMAGES_PER_BOP_SCENE = 1000
-"""Images per BOP scene in posenet's BOP export (posenet.data.bop_format)."""
+"""Images per BOP scene in posenet's BOP export (posenet.data.bop_export)."""
 _Y_AXIS = np.array([0.0, 1.0, 0.0])
 
 
@@ -235,40 +234,6 @@ def evaluation_image(
     )
 
 
-@dataclass(frozen=True)
-class ObjectEstimate:
-    """One estimate to score, from a model run or a results file.
-
-    Attributes:
-        image_id: the image it belongs to.
-        key: the object it claims: ``obj_id`` (instance level) or NOCS class id (category level).
-        score: confidence; ranks estimates.
-        R: rotation, (3, 3); NaN when failed.
-        t: translation, metres, (3,): the CAD origin (instance) or the box centre (category).
-        size: box side lengths, metres, (3,) (category level; NaN when unknown).
-        success: False for a failed fit, which is never matched.
-        time: seconds spent on the image, or -1 when unknown.
-        scale: the fitted NOCS scale (box diagonal, metres) at category level, NaN when unknown
-            (results files carry the box size only: :attr:`nocs_scale` falls back to its
-            diagonal).
-    """
-
-    image_id: str
-    key: int
-    score: float
-    R: np.ndarray = field(default_factory=lambda: np.full((3, 3), np.nan))
-    t: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    size: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    success: bool = True
-    time: float = -1.0
-    scale: float = math.nan
-
-    @property
-    def nocs_scale(self) -> float:
-        """The NOCS scale: the fitted one, or the diagonal of the estimated box."""
-        return float(self.scale) if math.isfinite(self.scale) else float(np.linalg.norm(self.size))
-
-
 def _target_key(target: TargetObject, level: str) -> int:
     return target.obj_id if level == "instance" else target.class_id
 
@@ -278,7 +243,7 @@ def _target_position(target: TargetObject, level: str) -> np.ndarray:
 
 
 def associate(
-    images: Sequence[EvaluationImage], estimates: Sequence[ObjectEstimate], level: str
+    images: Sequence[EvaluationImage], estimates: Sequence[PoseEstimate], level: str
 ) -> tuple[dict[str, np.ndarray], list[int]]:
     """Associate estimates with targets (module docstring).
 
@@ -296,6 +261,11 @@ def associate(
         raise ValueError(f"level: expected 'instance' or 'category', got {level!r}")
     by_image: dict[str, list[int]] = {}
     for k, estimate in enumerate(estimates):
+        if estimate.image_id is None or estimate.key is None:
+            raise ValueError(
+                f"estimates: estimate {k} names no image or object; name them with "
+                "PoseEstimate.claim(image_id, key)"
+            )
         by_image.setdefault(estimate.image_id, []).append(k)
     matches: dict[str, np.ndarray] = {}
     matched: set[int] = set()
@@ -450,7 +420,7 @@ def _mean_degrees(radians: np.ndarray) -> float | None:
 
 
 def _pose_arrays(
-    estimates: Sequence[ObjectEstimate], index: np.ndarray
+    estimates: Sequence[PoseEstimate], index: np.ndarray
 ) -> tuple[torch.Tensor, torch.Tensor]:
     R = np.full((index.size, 3, 3), np.nan)
     t = np.full((index.size, 3), np.nan)
@@ -511,7 +481,7 @@ def render_model_depth(
 def _vsd_errors(
     flat: Sequence[tuple[EvaluationImage, int, TargetObject]],
     index: np.ndarray,
-    estimates: Sequence[ObjectEstimate],
+    estimates: Sequence[PoseEstimate],
     models: Mapping[int, ObjectModel],
     observed_depth: Callable[[EvaluationImage], np.ndarray],
     render_depth: DepthRenderer,
@@ -543,7 +513,7 @@ def _vsd_errors(
 
 def score_instances(
     images: Sequence[EvaluationImage],
-    estimates: Sequence[ObjectEstimate],
+    estimates: Sequence[PoseEstimate],
     models: Mapping[int, ObjectModel],
     *,
     bop_points: str = "vertices",
@@ -688,22 +658,16 @@ class CategoryEvaluation:
         }
 
 
-def nocs_predictions(estimates: Sequence[ObjectEstimate]) -> dict[str, list[NocsPrediction]]:
+def nocs_predictions(estimates: Sequence[PoseEstimate]) -> dict[str, list[NocsPrediction]]:
     """Category-level estimates as NOCS benchmark predictions per image id."""
     predictions: dict[str, list[NocsPrediction]] = {}
     for estimate in estimates:
-        if estimate.success:
-            prediction = NocsPrediction(
-                estimate.key, estimate.score, estimate.R, estimate.t, estimate.size
-            )
-        else:
-            prediction = NocsPrediction.failure(estimate.key, estimate.score)
-        predictions.setdefault(estimate.image_id, []).append(prediction)
+        predictions.setdefault(estimate.image_id, []).append(NocsPrediction.from_estimate(estimate))
     return predictions
 
 
 def score_categories(
-    images: Sequence[EvaluationImage], estimates: Sequence[ObjectEstimate]
+    images: Sequence[EvaluationImage], estimates: Sequence[PoseEstimate]
 ) -> CategoryEvaluation:
     """Score category-level estimates (module docstring).
 

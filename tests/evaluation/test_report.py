@@ -4,23 +4,23 @@ import math
 import cv2
 import numpy as np
 import trimesh
+from claimed import claimed
 
 from posenet.assets.model import ObjectModel
-from posenet.geometry.symmetry import Symmetry
-from posenet.reports.evaluation_report import (
+from posenet.evaluation.report import (
     draw_boxes,
     evaluation_markdown,
     json_ready,
     qualitative_image_indices,
     write_evaluation_report,
 )
-from posenet.reports.evaluation_scoring import (
+from posenet.evaluation.scoring import (
     EvaluationImage,
-    ObjectEstimate,
     TargetObject,
     score_categories,
     score_instances,
 )
+from posenet.geometry.symmetry import Symmetry
 
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
 
@@ -77,8 +77,14 @@ def _images_and_estimates():
         1.0,
     )
     image = EvaluationImage(0, "000000", 0, 0, K, (240, 320), (target,))
-    estimate = ObjectEstimate(
-        "000000", 1, 1.0, np.eye(3), np.array([0.001, 0.0, 0.6]), np.array([0.1, 0.06, 0.04])
+    estimate = claimed(
+        "000000",
+        1,
+        1.0,
+        np.eye(3),
+        np.array([0.001, 0.0, 0.6]),
+        np.array([0.1, 0.06, 0.04]),
+        scale=1.0,
     )
     return model, image, estimate
 
@@ -131,7 +137,7 @@ def test_instance_table_shows_bops_ar_only_with_vsd():
 
 def test_category_report_prints_both_modes(tmp_path):
     _, image, estimate = _images_and_estimates()
-    estimate = ObjectEstimate(
+    estimate = claimed(
         "000000", 5, 1.0, np.eye(3), np.array([0.0, 0.0, 0.6]), np.array([0.1, 0.06, 0.04])
     )
     evaluation = score_categories([image], [estimate])
