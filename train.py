@@ -244,7 +244,13 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
     if not loggers:
         # Lightning refuses a learning-rate monitor without a logger to write to.
         callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
-    trainer = _instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    options = {}
+    if cfg.trainer.get("sync_batchnorm") and cfg.trainer.get("accelerator") == "cpu":
+        # torch's SyncBatchNorm runs on GPUs only: DDP on CPUs (gloo) keeps each process's
+        # BatchNorm statistics, as a single process would.
+        log.info("trainer.sync_batchnorm: off on the CPU (SyncBatchNorm needs GPU modules)")
+        options["sync_batchnorm"] = False
+    trainer = _instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False, **options)
 
     metrics: dict[str, float] = {}
     if cfg.train:

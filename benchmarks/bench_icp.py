@@ -254,8 +254,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         ],
         comparison_rows(args),
         settings=settings,
-        target="posenet within 2x open3d's time for one cloud on the CPU; faster per cloud than "
-        "open3d for 32 clouds on a GPU",
+        target="point_to_plane on the CPU: posenet at least as fast as open3d for one cloud, "
+        "at least 2x faster per cloud for 32 clouds (issue 17)",
     )
     columns = ["points", "method"] + [f"open3d ms/cloud, {c} clouds" for c in args.scaling_clouds]
     columns += [

@@ -228,7 +228,7 @@ class DirectPose(pl.LightningModule):
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         total, _, _ = self._loss(batch)
-        self.log("val/loss", total, batch_size=batch["rgb"].shape[0])
+        self.log("val/loss", total, batch_size=batch["rgb"].shape[0], sync_dist=True)
         self._evaluate(batch, self.val_accuracy)
 
     def on_validation_epoch_end(self) -> None:

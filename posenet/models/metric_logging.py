@@ -12,7 +12,8 @@ __all__ = ["log_pose_accuracy"]
 def log_pose_accuracy(
     module: pl.LightningModule, stage: str, metric: PoseAccuracy
 ) -> dict[str, float]:
-    """Log every value of ``metric.compute()`` as ``<stage>/<name>`` and reset the metric.
+    """Log every value of ``metric.compute()`` as ``<stage>/<name>`` (``count``: the samples
+    scored, over every process) and reset the metric.
 
     The metric synchronises its states across processes in ``compute``, so every rank logs the
     same values.
@@ -25,8 +26,10 @@ def log_pose_accuracy(
     Returns:
         the logged values by name.
     """
-    values = {name: float(value) for name, value in metric.compute().items() if name != "count"}
+    values = {name: float(value) for name, value in metric.compute().items()}
     for name, value in values.items():
-        module.log(f"{stage}/{name}", value, prog_bar=name == "acc_10deg10cm", sync_dist=False)
+        # The values are already those of every process (torchmetrics reduced its states);
+        # averaging equal values changes nothing, and tells Lightning they are global.
+        module.log(f"{stage}/{name}", value, prog_bar=name == "acc_10deg10cm", sync_dist=True)
     metric.reset()
     return values

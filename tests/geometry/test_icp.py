@@ -251,10 +251,12 @@ def test_cuda_matches_cpu(method):
     torch.testing.assert_close(cuda.transform.cpu(), cpu.transform, atol=1e-8, rtol=0)
 
 
-def test_float32_matches_float64():
+@pytest.mark.parametrize("method", ["point_to_point", "point_to_plane"])
+def test_float32_matches_float64(method):
+    # point_to_plane builds its per-pair rows in the dtype of the points, sums them in float64.
     source, target, _ = _problem()
-    single = icp(torch.from_numpy(source).float(), torch.from_numpy(target).float())
-    double = icp(torch.from_numpy(source), torch.from_numpy(target))
+    single = icp(torch.from_numpy(source).float(), torch.from_numpy(target).float(), method=method)
+    double = icp(torch.from_numpy(source), torch.from_numpy(target), method=method)
     assert single.transform.dtype == torch.float32
     torch.testing.assert_close(single.transform.double(), double.transform, atol=1e-5, rtol=0)
 
@@ -404,3 +406,19 @@ def test_estimate_normals_bad_inputs():
         estimate_normals(_cloud(2))
     with pytest.raises(ValueError, match="points: contains NaN"):
         estimate_normals(torch.full((5, 3), float("nan")))
+
+
+def test_rotation_from_twist_matches_scipy_at_every_angle():
+    # ICP's own Rodrigues formula (no general conversion per iteration): from the Taylor branch
+    # below 1e-4 rad, across its threshold, to half turns, against scipy.
+    from posenet.geometry.icp import _rotvec_to_rotmat
+
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(7, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    angles = np.array([0.0, 1e-9, 3e-5, 9.9e-5, 1.01e-4, 0.3, 3.1])
+    rotvecs = axes * angles[:, None]
+    rotations = _rotvec_to_rotmat(torch.from_numpy(rotvecs))
+    np.testing.assert_allclose(
+        rotations.numpy(), Rotation.from_rotvec(rotvecs).as_matrix(), atol=1e-15, rtol=0
+    )
