@@ -994,7 +994,15 @@ def _prediction_from_json(entry: Any) -> NocsPrediction:
     _class_id(entry["class_id"])
     if entry.get("failed", False):
         return NocsPrediction.failure(entry["class_id"], entry["score"])
-    return NocsPrediction(class_id=entry["class_id"], score=entry["score"], **_pose_fields(entry))
+    pose = _pose_fields(entry)
+    for key, value in pose.items():
+        values = np.asarray(value, dtype=np.float64)
+        if not np.all(np.isfinite(values)):
+            # As the BOP reader: a file states a failure, it does not imply one by a NaN.
+            raise ValueError(
+                f'{key!r} is not finite; mark a failed fit with "failed": true instead'
+            )
+    return NocsPrediction(class_id=entry["class_id"], score=entry["score"], **pose)
 
 
 def _ground_truth_from_json(entry: Any) -> NocsGroundTruth:

@@ -422,6 +422,29 @@ def test_results_json_round_trip_and_formats(tmp_path):
             ),
             "without 'ground_truths'",
         ),
+        (
+            # A NaN pose not flagged as failed is refused, as the BOP reader refuses one.
+            json.dumps(
+                {
+                    "format": NOCS_RESULTS_FORMAT,
+                    "version": 1,
+                    "images": {
+                        "i": {
+                            "predictions": [
+                                {
+                                    "class_id": 1,
+                                    "score": 1,
+                                    "R": [[float("nan")] * 3] * 3,
+                                    "t": [0.0, 0.0, 1.0],
+                                    "size": [0.1, 0.1, 0.1],
+                                }
+                            ]
+                        }
+                    },
+                }
+            ),
+            r"predictions\[0\]: 'R' is not finite; mark a failed fit with \"failed\": true",
+        ),
     ],
 )
 def test_corrupt_results_json_names_file_and_entry(tmp_path, content, match):
