@@ -19,7 +19,6 @@ SIGTERM and 130 when stopped by SIGINT (Ctrl-C), after ``checkpoints/last.ckpt``
 from __future__ import annotations
 
 import logging
-import random
 import signal
 import sys
 from collections.abc import Sequence
@@ -28,7 +27,6 @@ from typing import Any
 
 import hydra
 from hydra.errors import InstantiationException
-from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
@@ -50,51 +48,6 @@ class TrainingInterrupted(Exception):
         self.signal = signum
         self.step = step
         self.checkpoint = checkpoint
-
-
-class _RandomStates(Callback):
-    """Keeps the main process's torch (CPU and CUDA), numpy and Python random states in every
-    checkpoint and restores them when the resumed run starts training.
-
-    Restored in ``on_train_start``, after the training loader's iterator is made (making one
-    draws from torch's generator), so the next batch sees the state the interrupted run had after
-    its last saved batch. numpy's state is stored as plain lists: checkpoints load with
-    ``torch.load(weights_only=True)``.
-    """
-
-    def __init__(self) -> None:
-        self._restored: dict[str, Any] | None = None
-
-    def state_dict(self) -> dict[str, Any]:
-        import numpy as np
-        import torch
-
-        name, keys, position, has_gauss, gauss = np.random.get_state()
-        states = {
-            "torch": torch.get_rng_state(),
-            "numpy": [name, keys.tolist(), int(position), int(has_gauss), float(gauss)],
-            "python": random.getstate(),
-        }
-        if torch.cuda.is_available() and torch.cuda.is_initialized():
-            states["cuda"] = torch.cuda.get_rng_state_all()
-        return states
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self._restored = dict(state_dict) if state_dict else None
-
-    def on_train_start(self, trainer: Any, pl_module: Any) -> None:
-        import numpy as np
-        import torch
-
-        states, self._restored = self._restored, None
-        if states is None:
-            return
-        torch.set_rng_state(states["torch"])
-        name, keys, position, has_gauss, gauss = states["numpy"]
-        np.random.set_state((name, np.asarray(keys, dtype=np.uint32), position, has_gauss, gauss))
-        random.setstate(tuple(v if not isinstance(v, list) else tuple(v) for v in states["python"]))
-        if "cuda" in states and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(states["cuda"])
 
 
 _ABSENT = object()
@@ -219,7 +172,7 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
     import torch
     from lightning.pytorch.callbacks import LearningRateMonitor
 
-    from posenet.models.checkpointing import RunRecord
+    from posenet.models.checkpointing import RandomStates, RunRecord
 
     _check_options(cfg)
     ckpt_path = cfg.get("ckpt_path")
@@ -237,7 +190,7 @@ def train(cfg: DictConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any
     callbacks = [
         *_instantiate_group(cfg.get("callbacks")),
         RunRecord(),
-        _RandomStates(),
+        RandomStates(),
         *extra_callbacks,
     ]
     loggers = _instantiate_group(cfg.get("logger"))

@@ -355,8 +355,10 @@ def test_a_stopped_rotation_run_resumes_exactly(train_module, tmp_path, train_ba
     _stop_and_resume(train_module, config, tmp_path, 6, how)
 
 
-def test_random_states_are_restored_when_the_resumed_run_starts_training(train_module, tmp_path):
-    states = train_module._RandomStates()
+def test_random_states_are_restored_when_the_resumed_run_starts_training(tmp_path):
+    from posenet.models.checkpointing import RandomStates
+
+    states = RandomStates()
     torch.manual_seed(1)
     np.random.seed(2)
     random.seed(3)

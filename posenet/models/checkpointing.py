@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import os
 import pickle
+import random
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +44,7 @@ __all__ = [
     "AtomicCheckpointIO",
     "LastStepCheckpoint",
     "LoadedCheckpoint",
+    "RandomStates",
     "RunRecord",
     "find_run_config",
     "load_checkpoint",
@@ -111,6 +113,51 @@ class LastStepCheckpoint(ModelCheckpoint):
     def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         super().on_train_end(trainer, pl_module)
         self._refresh_last(trainer)
+
+
+class RandomStates(Callback):
+    """Keeps the main process's torch (CPU and CUDA), numpy and Python random states in every
+    checkpoint and restores them when the resumed run starts training.
+
+    Restored in ``on_train_start``, after the training loader's iterator is made (making one
+    draws from torch's generator), so the next batch sees the state the interrupted run had after
+    its last saved batch. numpy's state is stored as plain lists: checkpoints load with
+    ``torch.load(weights_only=True)``.
+    """
+
+    def __init__(self) -> None:
+        self._restored: dict[str, Any] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        import numpy as np
+        import torch
+
+        name, keys, position, has_gauss, gauss = np.random.get_state()
+        states = {
+            "torch": torch.get_rng_state(),
+            "numpy": [name, keys.tolist(), int(position), int(has_gauss), float(gauss)],
+            "python": random.getstate(),
+        }
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            states["cuda"] = torch.cuda.get_rng_state_all()
+        return states
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._restored = dict(state_dict) if state_dict else None
+
+    def on_train_start(self, trainer: Any, pl_module: Any) -> None:
+        import numpy as np
+        import torch
+
+        states, self._restored = self._restored, None
+        if states is None:
+            return
+        torch.set_rng_state(states["torch"])
+        name, keys, position, has_gauss, gauss = states["numpy"]
+        np.random.set_state((name, np.asarray(keys, dtype=np.uint32), position, has_gauss, gauss))
+        random.setstate(tuple(v if not isinstance(v, list) else tuple(v) for v in states["python"]))
+        if "cuda" in states and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(states["cuda"])
 
 
 def _class_path(module: Any) -> str:
