@@ -215,18 +215,24 @@ def synchronizer(device: Any) -> Callable[[], None] | None:
 
 
 def use_threads(threads: int) -> dict[str, Any]:
-    """Run torch, and the OpenMP libraries first imported after this call (open3d), on ``threads``
-    threads; returns the settings to record with the figures."""
+    """Run torch on ``threads`` threads; returns the settings to record with the figures.
+
+    OpenMP libraries (open3d) read ``OMP_NUM_THREADS`` when their runtime starts, which is
+    before this call in a benchmark that imports torch at the top: the ``benchmarks`` package
+    sets it from ``--threads`` when a benchmark starts (:mod:`benchmarks`). The value in effect
+    is recorded, so a figure says what open3d ran on.
+
+    Raises:
+        ValueError: ``threads`` below 1.
+    """
     import torch
 
     if threads < 1:
         raise ValueError(f"threads: expected >= 1, got {threads}")
     torch.set_num_threads(threads)
-    # OpenMP reads it when a library's runtime starts, at the library's first import.
-    os.environ["OMP_NUM_THREADS"] = str(threads)
     return {
         "torch_threads": torch.get_num_threads(),
-        "omp_num_threads": threads,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
         "load_average": os.getloadavg(),
     }
 

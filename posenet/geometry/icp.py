@@ -39,7 +39,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import roma
 import torch
 from torch import Tensor
 
@@ -276,10 +275,28 @@ def _skew(vectors: Tensor) -> Tensor:
     return torch.stack(rows, dim=-1).reshape(*vectors.shape, 3)
 
 
+def _rotvec_to_rotmat(rotvec: Tensor) -> Tensor:
+    """Rodrigues' formula for rotation vectors (..., 3), float64, shape (..., 3, 3).
+
+    A few fused operations instead of a general conversion: ICP calls it once per iteration, and
+    for one cloud its cost is all per-call overhead. Below 1e-4 rad the second order Taylor
+    coefficients are exact to float64 precision.
+    """
+    angle = torch.linalg.vector_norm(rotvec, dim=-1, keepdim=True).unsqueeze(-1)
+    small = angle < 1e-4
+    squared = angle * angle
+    safe = torch.where(small, 1.0, angle)
+    sine = torch.where(small, 1.0 - squared / 6.0, torch.sin(safe) / safe)
+    cosine = torch.where(small, 0.5 - squared / 24.0, (1.0 - torch.cos(safe)) / (safe * safe))
+    skew = _skew(rotvec)
+    identity = torch.eye(3, dtype=rotvec.dtype, device=rotvec.device)
+    return identity + sine * skew + cosine * (skew @ skew)
+
+
 def _rigid_from_twist(twist: Tensor) -> Tensor:
     """``[exp([w]x) v; 0 1]`` from a twist ``(w, v)`` of shape (..., 6)."""
     transform = torch.zeros(*twist.shape[:-1], 4, 4, dtype=twist.dtype, device=twist.device)
-    transform[..., :3, :3] = roma.rotvec_to_rotmat(twist[..., :3])
+    transform[..., :3, :3] = _rotvec_to_rotmat(twist[..., :3])
     transform[..., :3, 3] = twist[..., 3:]
     transform[..., 3, 3] = 1.0
     return transform
@@ -324,16 +341,20 @@ def _kabsch_update(moved: Tensor, matched: Tensor, weights: Tensor) -> Tensor:
     return transform
 
 
-def _point_to_plane_update(
-    moved: Tensor, matched: Tensor, normals: Tensor, weights: Tensor
-) -> Tensor:
-    # Per pair the Jacobian row [p x n, n] and the residual (p - q) . n side by side: one
-    # product then gives the normal equations (6x6) and the gradient (last column) together.
-    system = moved.new_empty((*moved.shape[:-1], 7))
-    torch.linalg.cross(moved, normals, dim=-1, out=system[..., :3])
-    system[..., 3:6] = normals
-    torch.sum((moved - matched) * normals, dim=-1, out=system[..., 6])
-    products = (system * weights.unsqueeze(-1)).transpose(-1, -2) @ system
+def _point_to_plane_update(moved: Tensor, matched: Tensor, normals: Tensor, kept: Tensor) -> Tensor:
+    """The linearised point-to-plane step for pairs (A, N, 3) where ``kept`` (A, N), (A, 4, 4).
+
+    Per pair the Jacobian row [p x n, n] and the residual (p - q) . n side by side: one product
+    then gives the normal equations (6x6) and the gradient (last column) together. The rows are
+    computed in the dtype of the points (float32 halves the cost of the per-pair work, and each
+    row is as precise as the points it comes from); their sums, where thousands of terms cancel
+    near convergence, are accumulated in float64.
+    """
+    residual = torch.linalg.vecdot(moved - matched, normals).unsqueeze(-1)
+    system = torch.cat([torch.linalg.cross(moved, normals, dim=-1), normals, residual], dim=-1)
+    # Rejected pairs contribute nothing: a zero row is their weight of 0.
+    system = system.masked_fill(~kept.unsqueeze(-1), 0.0).double()
+    products = system.transpose(-1, -2) @ system
     return _rigid_from_twist(_solve_twist(products[..., :6, :6], products[..., :6, 6]))
 
 
@@ -427,15 +448,19 @@ def _icp_torch(
         return _Pairing(moved, index, kept, fitness, rmse)
 
     def update(clouds: Tensor, rotation: Tensor, pairing: _Pairing) -> Tensor:
-        moved = pairing.moved.to(accumulate)
         rows, safe = clouds.unsqueeze(-1), pairing.index.clamp(min=0)
+        if method == "point_to_plane":
+            return _point_to_plane_update(
+                pairing.moved,
+                _gather_points(target, clouds, safe),
+                _gather_points(target_normals, clouds, safe),
+                pairing.kept,
+            )
+        moved = pairing.moved.to(accumulate)
         matched = _gather_points(target, clouds, safe).to(accumulate)
         weights = pairing.kept.to(accumulate)
         if method == "point_to_point":
             return _kabsch_update(moved, matched, weights)
-        if method == "point_to_plane":
-            normals = _gather_points(target_normals, clouds, safe).to(accumulate)
-            return _point_to_plane_update(moved, matched, normals, weights)
         rotated = source_normals[clouds] @ rotation.transpose(-1, -2)
         return _plane_to_plane_update(
             moved,

@@ -112,23 +112,33 @@ def _ranking_distances(queries: Tensor, points: Tensor, point_norms: Tensor) -> 
 
 
 @dataclass
-class _Track:
-    """What the last searches of one cloud's tracked queries proved (see ``query(track=True)``).
+class _Tracks:
+    """What the last searches of the tracked queries proved (see ``query(track=True)``), for all
+    B clouds in one set of arrays, so that checking them costs a few batched operations and no
+    Python work for the clouds with nothing to search.
 
     ``nearest`` is -1 where unknown (nothing within the max distance, or not searched with two
     neighbours); ``margin`` is half the gap between the nearest and any other target point, at
-    the ``reference`` positions. ``plain_calls`` counts the calls left to search plainly since
-    tracking did not pay, ``backoff`` how many the last back-off lasted.
+    the ``reference`` positions (metres, float64). ``plain_calls`` counts per cloud the calls
+    left to search plainly since tracking did not pay, ``backoff`` how many the last back-off
+    lasted.
     """
 
-    reference: np.ndarray  # (N, 3)
-    nearest: np.ndarray  # (N,) tree indices
-    margin: np.ndarray  # (N,)
-    plain_calls: int = 0
-    backoff: int = 0
+    reference: Tensor  # (B, N, 3) float64, CPU
+    nearest: Tensor  # (B, N) int64 indices into the cloud
+    margin: Tensor  # (B, N) float64
+    plain_calls: np.ndarray  # (B,) int64
+    backoff: np.ndarray  # (B,) int64
 
-    def forget(self) -> None:
-        self.nearest[:] = -1
+    @classmethod
+    def empty(cls, clouds: int, queries: int) -> _Tracks:
+        return cls(
+            torch.zeros(clouds, queries, 3, dtype=torch.float64),
+            torch.full((clouds, queries), -1, dtype=torch.int64),
+            torch.zeros(clouds, queries, dtype=torch.float64),
+            np.zeros(clouds, dtype=np.int64),
+            np.zeros(clouds, dtype=np.int64),
+        )
 
 
 def _search(
@@ -200,7 +210,10 @@ class NearestNeighbors:
                 else None
                 for cloud, keep in zip(points_np, self._valid_indices)
             ]
-            self._tracks: dict[int, _Track] = {}
+            # Float64 on the CPU: the tracked distances and margins are proofs, computed as
+            # precisely as the tree's own.
+            self._points64 = torch.from_numpy(points_np)
+            self._tracks: _Tracks | None = None
         else:
             self._centre, self._centred, self._norms = _centred(points, self.valid)
 
@@ -259,78 +272,98 @@ class NearestNeighbors:
         typical_distance: Tensor | None,
         track: bool,
     ) -> tuple[Tensor, Tensor]:
-        queries_np = queries.detach().cpu().double().numpy()
+        queries64 = queries.detach().to(device="cpu", dtype=torch.float64)
         guesses = (
-            np.full(len(queries_np), np.inf)
+            np.full(len(queries64), np.inf)
             if typical_distance is None
             else typical_distance.detach().cpu().double().numpy()
         )
-        distance = np.full(queries.shape[:2], np.inf)
-        index = np.full(queries.shape[:2], -1, dtype=np.int64)
-        for row, (cloud, guess) in enumerate(zip(clouds.tolist(), guesses)):
-            tree = self._trees[cloud]
-            if tree is None:
-                continue
-            points = queries_np[row]
-            bound = guess if 0.0 < guess < max_distance else max_distance
-            if track:
-                nearest = self._tracked_nearest(cloud, tree, points, bound, max_distance)
-                found_distance = np.full(len(points), np.inf)
-                hit = np.flatnonzero(nearest >= 0)
-                found_distance[hit] = np.linalg.norm(points[hit] - tree.data[nearest[hit]], axis=-1)
-                hit = found_distance < max_distance  # cKDTree's bound is strict too
-                found = np.where(hit, nearest, tree.n)
-            else:
-                found_distance, found = _search(tree, points, 1, bound, max_distance)
-            hit = found < tree.n
-            index[row, hit] = self._valid_indices[cloud][found[hit]]
-            distance[row, hit] = found_distance[hit]
+        bounds = np.where((guesses > 0.0) & (guesses < max_distance), guesses, max_distance)
+        if track:
+            distance, index = self._tracked_query(queries64, max_distance, clouds.cpu(), bounds)
+        else:
+            distance = np.full(queries.shape[:2], np.inf)
+            index = np.full(queries.shape[:2], -1, dtype=np.int64)
+            queries_np = queries64.numpy()
+            for row, cloud in enumerate(clouds.tolist()):
+                tree = self._trees[cloud]
+                if tree is None:
+                    continue
+                found_distance, found = _search(tree, queries_np[row], 1, bounds[row], max_distance)
+                hit = found < tree.n
+                index[row, hit] = self._valid_indices[cloud][found[hit]]
+                distance[row, hit] = found_distance[hit]
+            distance, index = torch.from_numpy(distance), torch.from_numpy(index)
         return (
-            torch.from_numpy(distance).to(device=queries.device, dtype=queries.dtype),
-            torch.from_numpy(index).to(queries.device),
+            distance.to(device=queries.device, dtype=queries.dtype),
+            index.to(queries.device),
         )
 
-    def _tracked_nearest(
-        self, cloud: int, tree: cKDTree, points: np.ndarray, bound: float, max_distance: float
-    ) -> np.ndarray:
-        """Tree indices (N,) of the nearest point of each query, -1 where none is within
-        ``max_distance``, searching only the queries whose last search no longer proves it.
+    def _tracked_query(
+        self, queries: Tensor, max_distance: float, clouds: Tensor, bounds: np.ndarray
+    ) -> tuple[Tensor, Tensor]:
+        """Distances and cloud indices (A, N) of the nearest target point of float64 CPU
+        queries (A, N, 3), searching only the queries whose last search no longer proves it.
 
-        A tracked search costs two neighbours per query; when most queries move too far between
-        calls for it to pay (point-to-point ICP converges slowly), the following calls search
-        plainly for one neighbour, for twice as many calls each time, before trying again.
+        A tracked search costs two neighbours per query; when most queries of a cloud move too
+        far between calls for it to pay (point-to-point ICP converges slowly), its following
+        calls search plainly for one neighbour, for twice as many calls each time, before
+        trying again.
         """
-        track = self._tracks.get(cloud)
-        if track is None or track.reference.shape != points.shape:
-            track = _Track(
-                points.copy(), np.full(len(points), -1, dtype=np.int64), np.zeros(len(points))
-            )
-            self._tracks[cloud] = track
-        if track.plain_calls > 0:
-            track.plain_calls -= 1
-            return _plain_nearest(tree, points, bound, max_distance)
-        moved = np.linalg.norm(points - track.reference, axis=-1)
-        known = track.nearest >= 0
-        stale = np.flatnonzero(~known | ~(moved < track.margin))
-        if known.any() and len(stale) > _TRACK_STALE_SHARE * len(points):
-            track.backoff = max(1, 2 * track.backoff)
-            track.plain_calls = track.backoff - 1
-            track.forget()
-            return _plain_nearest(tree, points, bound, max_distance)
-        if known.any():
-            track.backoff = 0
-        if len(stale) == 0:
-            return track.nearest
-        found_distance, found = _search(tree, points[stale], 2, bound, max_distance)
-        first = found[:, 0] < tree.n
-        # Every other point is at least the second distance away, or the search bound when
-        # no second point was found within it.
-        bounds = np.where(found_distance[:, 0] < bound, bound, max_distance)
-        second = np.where(found[:, 1] < tree.n, found_distance[:, 1], bounds)
-        track.reference[stale] = points[stale]
-        track.nearest[stale] = np.where(first, found[:, 0], -1)
-        track.margin[stale] = np.where(first, 0.5 * (second - found_distance[:, 0]), 0.0)
-        return track.nearest
+        count = queries.shape[1]
+        if self._tracks is None or self._tracks.nearest.shape[1] != count:
+            self._tracks = _Tracks.empty(self.points.shape[0], count)
+        tracks = self._tracks
+        every = clouds.numel() == tracks.nearest.shape[0] and bool(
+            (clouds == torch.arange(clouds.numel())).all()
+        )
+        pick = (lambda value: value) if every else (lambda value: value.index_select(0, clouds))
+        nearest = pick(tracks.nearest).clone()
+        moved = torch.linalg.vector_norm(queries - pick(tracks.reference), dim=-1)
+        known = nearest >= 0
+        stale = ~known | ~(moved < pick(tracks.margin))
+        stale_counts = stale.sum(-1).tolist()
+        any_known = known.any(-1).tolist()
+        queries_np, nearest_np, stale_np = queries.numpy(), nearest.numpy(), stale.numpy()
+        reference_np, margin_np = tracks.reference.numpy(), tracks.margin.numpy()
+        tracked_np = tracks.nearest.numpy()
+        for row, cloud in enumerate(clouds.tolist()):
+            tree = self._trees[cloud]
+            if stale_counts[row] == 0 or tree is None:
+                continue
+            points, bound = queries_np[row], bounds[row]
+            plain = tracks.plain_calls[cloud] > 0
+            if plain:
+                tracks.plain_calls[cloud] -= 1
+            elif any_known[row] and stale_counts[row] > _TRACK_STALE_SHARE * count:
+                tracks.backoff[cloud] = max(1, 2 * tracks.backoff[cloud])
+                tracks.plain_calls[cloud] = tracks.backoff[cloud] - 1
+                tracked_np[cloud] = -1
+                plain = True
+            if plain:
+                found = _plain_nearest(tree, points, bound, max_distance)
+                nearest_np[row] = np.where(found >= 0, self._valid_indices[cloud][found], -1)
+                continue
+            if any_known[row]:
+                tracks.backoff[cloud] = 0
+            searched = np.flatnonzero(stale_np[row])
+            found_distance, found = _search(tree, points[searched], 2, bound, max_distance)
+            first = found[:, 0] < tree.n
+            # Every other point is at least the second distance away, or the search bound when
+            # no second point was found within it.
+            reach = np.where(found_distance[:, 0] < bound, bound, max_distance)
+            second = np.where(found[:, 1] < tree.n, found_distance[:, 1], reach)
+            cloud_index = np.where(first, self._valid_indices[cloud][found[:, 0] % tree.n], -1)
+            reference_np[cloud, searched] = points[searched]
+            tracked_np[cloud, searched] = cloud_index
+            margin_np[cloud, searched] = np.where(first, 0.5 * (second - found_distance[:, 0]), 0.0)
+            nearest_np[row, searched] = cloud_index
+        size = self._points64.shape[1]
+        rows = (clouds.unsqueeze(-1) * size + nearest.clamp(min=0)).reshape(-1)
+        paired = self._points64.reshape(-1, 3).index_select(0, rows).view_as(queries)
+        distance = torch.linalg.vector_norm(queries - paired, dim=-1)
+        hit = (nearest >= 0) & (distance < max_distance)  # cKDTree's bound is strict too
+        return distance.masked_fill(~hit, math.inf), nearest.masked_fill(~hit, -1)
 
     def _query_brute_force(self, queries: Tensor, clouds: Tensor) -> Tensor:
         centred = queries - self._centre[clouds]
