@@ -29,6 +29,10 @@ def main(cfg: DictConfig) -> None:
     except ValueError as error:
         # A refusal names the option or file; the traceback of where it was found adds nothing.
         print(f"eval.py: {error}", file=sys.stderr)
+        # A refusal comes before any work: the directory Hydra made for the run goes too.
+        from posenet.run_files import discard_unused_run_directory
+
+        discard_unused_run_directory()
         sys.exit(2)
 
 

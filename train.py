@@ -1,8 +1,11 @@
 """Train a posenet model.
 
-    python train.py experiment=<nocs|coords|direct|rotation_sanity|rotation_pose> [debug=smoke]
+    python train.py experiment=<name> [debug=smoke]
     python train.py experiment=nocs ckpt_path=outputs/nocs/<run>/checkpoints/last.ckpt
     python train.py -m experiment=rotation_sanity model.rotation=euler,rot6d seed=0,1,2
+
+The experiments (configs/experiment): nocs, coords, direct, rotation_sanity, rotation_pose and
+rotation_points, and their GPU variants.
 
 Each run writes to its own directory (configs/hydra): ``config.yaml`` (the resolved
 configuration), the logs, ``checkpoints/last.ckpt`` and, for the rotation experiments,
@@ -235,6 +238,10 @@ def main(cfg: DictConfig) -> None:
     except ValueError as error:
         # A refusal names the option or file; the traceback of where it was found adds nothing.
         print(f"train.py: {error}", file=sys.stderr)
+        # A refusal comes before any work: the directory Hydra made for the run goes too.
+        from posenet.run_files import discard_unused_run_directory
+
+        discard_unused_run_directory()
         sys.exit(2)
     except TrainingInterrupted as stop:
         log.error("train.py: %s", stop)

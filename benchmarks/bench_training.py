@@ -87,25 +87,28 @@ def _step_function(model: torch.nn.Module, batch: dict, device: torch.device) ->
 
 
 class _StepClock(Callback):
-    """The time at the end of every training step."""
+    """The time at the end of every training step; stops the fit after ``steps`` steps (the
+    experiment's own ``max_steps`` stays, so its learning-rate schedule is the real one)."""
 
-    def __init__(self) -> None:
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
         self.ends: list[float] = []
 
-    def on_train_batch_end(self, *args, **kwargs) -> None:
+    def on_train_batch_end(self, trainer, *args, **kwargs) -> None:
         self.ends.append(time.perf_counter())
+        if len(self.ends) >= self.steps:
+            trainer.should_stop = True
 
 
 def _lightning_step_seconds(cfg, steps: int, device) -> float:
     """Median seconds per step of ``steps`` steps of ``Trainer.fit`` (the first two skipped:
     loader start-up and lazy initialisation)."""
     torch.manual_seed(0)
-    clock = _StepClock()
+    clock = _StepClock(steps + 2)
     trainer = instantiate(
         cfg.trainer,
         accelerator="gpu" if device.type == "cuda" else "cpu",
         devices=1,
-        max_steps=steps + 2,
         logger=False,
         callbacks=[clock],
         enable_checkpointing=False,

@@ -1,4 +1,4 @@
-# Training entry point: python train.py experiment=<nocs|coords|direct|rotation_sanity|rotation_pose>
+# Training entry point: python train.py experiment=<name> (configs/experiment/)
 # Groups as in lightning-hydra-template; an experiment overrides the groups it needs. Without an
 # experiment the defaults below train the category-level NOCS model.
 defaults:

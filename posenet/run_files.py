@@ -39,6 +39,7 @@ __all__ = [
     "TEST_ERRORS_FILE",
     "claim_run_directory",
     "register_run_name_resolver",
+    "discard_unused_run_directory",
     "unique_run_name",
     "save_run_config",
     "load_run_config",
@@ -203,3 +204,38 @@ def load_test_errors(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     if not (np.all(np.isfinite(errors)) and np.all(np.isfinite(gt_angles))):
         raise ValueError(f"test errors: NaN or infinite values in {path}")
     return errors, gt_angles
+
+
+def discard_unused_run_directory(directory: str | os.PathLike | None = None) -> bool:
+    """Remove a run directory that holds nothing but Hydra's bookkeeping.
+
+    Hydra makes the run directory, its ``.hydra/`` and the job's log before the entry point
+    runs; a run refused before any work removes them, so that a refusal leaves nothing behind.
+    Anything else in the directory (a config.yaml, checkpoints, metrics) keeps it.
+
+    Args:
+        directory: the run directory; None: the running Hydra job's (nothing outside one).
+
+    Returns:
+        whether the directory was removed.
+    """
+    import shutil
+
+    if directory is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        if not HydraConfig.initialized():
+            return False
+        directory = HydraConfig.get().runtime.output_dir
+    directory = Path(directory)
+    if not directory.is_dir():
+        return False
+    entries = list(directory.iterdir())
+    own = all(
+        (entry.name == ".hydra" and entry.is_dir()) or (entry.suffix == ".log" and entry.is_file())
+        for entry in entries
+    )
+    if not own:
+        return False
+    shutil.rmtree(directory)
+    return True

@@ -417,3 +417,4 @@ def test_eval_py_refuses_in_one_line_and_exits_non_zero(tmp_path):
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1].startswith("eval.py: ckpt_path: no checkpoint at")
     assert "Traceback" not in done.stderr
+    assert not (tmp_path / "run").exists()

@@ -81,18 +81,32 @@ def test_names_sort_by_start_time_and_match_the_python_api():
     )
 
 
-def test_eval_py_started_twice_at_once_writes_two_directories(tmp_path):
+@pytest.mark.xdist_group("tiny_datasets")
+def test_eval_py_started_twice_at_once_writes_two_directories(tmp_path, tiny_datasets):
     """The entry point registers the ``pid`` resolver that the run directory names use."""
-    command = [sys.executable, str(REPO_ROOT / "eval.py")]
+    from posenet.metrics.bop import write_bop_results
+
+    # An empty results file: every target a miss, scored quickly, written to the run directory.
+    empty = write_bop_results(tmp_path / "empty.csv", [])
+    command = [
+        sys.executable,
+        str(REPO_ROOT / "eval.py"),
+        f"predictions={empty}",
+        f"data.root={tiny_datasets['instance']}",
+        "num_qualitative=0",
+        "progress=false",
+    ]
     children = [
-        subprocess.Popen(command, cwd=tmp_path, stderr=subprocess.PIPE, text=True) for _ in range(2)
+        subprocess.Popen(
+            command, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
     ]
     for child in children:
         _, err = child.communicate(timeout=240)
-        # Neither ckpt_path nor predictions: refused, after Hydra made the run directory.
-        assert child.returncode == 2, err[-3000:]
-        assert "expected exactly one of them" in err
+        assert child.returncode == 0, err[-3000:]
     made = sorted((tmp_path / "outputs" / "eval").iterdir())
+    assert all((path / "metrics.json").is_file() for path in made)
     assert len(made) == 2
     pids = sorted(str(child.pid) for child in children)
     assert sorted(path.name.rsplit("-", 1)[1] for path in made) == pids

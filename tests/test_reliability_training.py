@@ -226,7 +226,8 @@ def test_the_command_line_prints_a_refusal_as_one_line_and_exits_2(tmp_path):
     assert "Traceback" not in done.stderr
     refusal = [line for line in done.stderr.splitlines() if line.startswith("train.py:")]
     assert refusal == ["train.py: data.batch_size: expected an integer >= 1, got 0"]
-    assert not (tmp_path / "run" / "config.yaml").exists()
+    # Nothing is left: not even the directory Hydra made for the run.
+    assert not (tmp_path / "run").exists()
 
 
 # ------------------------------------------------------------------ item 5: signals

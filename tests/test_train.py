@@ -16,7 +16,7 @@ from training_setup import compose_train_config
 from posenet.geometry.rotations import REPRESENTATIONS
 from posenet.run_files import load_run_config, load_test_errors
 
-EXPERIMENTS = ["nocs", "coords", "direct", "rotation_sanity", "rotation_pose"]
+EXPERIMENTS = ["nocs", "coords", "direct", "rotation_sanity", "rotation_pose", "rotation_points"]
 
 
 def _metrics_steps(output_dir: Path, column: str) -> list[int]:
@@ -36,14 +36,20 @@ def test_every_experiment_composes_and_instantiates(experiment, debug, tmp_path)
     loggers = [instantiate(c) for c in cfg.logger.values()]
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers)
     assert trainer.max_steps == cfg.trainer.max_steps
-    assert type(model).__name__ in {"Nocs", "DenseCoords", "DirectPose", "RotationAutoencoder"}
+    assert type(model).__name__ in {
+        "Nocs",
+        "DenseCoords",
+        "DirectPose",
+        "RotationAutoencoder",
+        "PointPose",
+    }
     assert hasattr(datamodule, "train_dataloader")
     # Every interpolation resolves (paths, data sizes shared with the model).
     OmegaConf.to_container(cfg, resolve=True)
 
 
 @pytest.mark.parametrize("representation", sorted(REPRESENTATIONS))
-@pytest.mark.parametrize("experiment", ["rotation_sanity", "rotation_pose"])
+@pytest.mark.parametrize("experiment", ["rotation_sanity", "rotation_pose", "rotation_points"])
 def test_the_sweep_composes_for_every_representation(experiment, representation, tmp_path):
     cfg = compose_train_config(
         [f"experiment={experiment}", f"model.rotation={representation}"], tmp_path
@@ -208,7 +214,7 @@ def test_resume_continues_the_step_count(train_module, tmp_path):
     assert second["trainer"].optimizers[0].param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
 
 
-SMOKE_RUNS = [("nocs", "rot6d"), ("coords", "rot6d")] + [
+SMOKE_RUNS = [("nocs", "rot6d"), ("coords", "rot6d"), ("rotation_points", "rot6d")] + [
     ("direct", r) for r in sorted(REPRESENTATIONS)
 ]
 
@@ -225,6 +231,8 @@ def test_smoke_fit(train_module, tiny_datasets, tmp_path, experiment, representa
     ]
     if experiment == "direct":
         overrides += [f"model.rotation={representation}", "model.encoder=small"]
+    if experiment == "rotation_points":  # its own tiny data (rotation_pose's six objects)
+        overrides[-1] = f"data.sources.synthetic.root={tmp_path / 'rotation_pose'}"
     result = train_module.train(compose_train_config(overrides, tmp_path))
     assert result["global_step"] == 4
     assert Path(result["checkpoint"]).is_file()

@@ -62,6 +62,7 @@ def evaluation_crops(
     min_visible_fraction: float,
     min_box_size: float | None = None,
     points: bool = False,
+    mask: bool = False,
 ) -> ObjectCropDataset:
     """The crop maker of an evaluation: the run's crop options without jitter or labels.
 
@@ -74,6 +75,10 @@ def evaluation_crops(
         min_visible_fraction: objects less visible are not evaluated.
         min_box_size: smaller visible boxes are not cropped; None takes the run's.
         points: crops carry the camera points of the depth (models with depth input).
+        mask: crops carry the object's visible mask and the camera points (models that read
+            the object's points inside it, :class:`~posenet.models.point_pose.PointPose`).
+            The mask is the ground truth's, as the crop box is: the evaluation assumes a
+            perfect detection and segmentation for every model.
     """
     # The run's crop options as they are; what the run did not set keeps the crop dataset's
     # defaults, as in training.
@@ -89,9 +94,10 @@ def evaluation_crops(
         object_ids=object_ids,
         min_visible_fraction=min_visible_fraction,
         model_points=1,
-        labels=False,
+        # The mask comes with the labels; no model reads the labelled coordinates at test time.
+        labels=mask,
         cache=False,
-        points=points,
+        points=points or mask,
     )
 
 

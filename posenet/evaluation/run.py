@@ -223,7 +223,7 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
     if loaded.classes is None:
         raise ValueError(
             f"ckpt_path: {ckpt} is a {type(loaded.model).__name__}, which estimates no object "
-            "poses (eval.py evaluates Nocs, DenseCoords and DirectPose checkpoints)"
+            "poses (eval.py evaluates Nocs, DenseCoords, DirectPose and PointPose checkpoints)"
         )
     split = settings["split"]
     root = (
@@ -240,8 +240,10 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
         object_ids=loaded.object_ids,
         min_visible_fraction=float(cfg.data.min_visible_fraction),
         min_box_size=cfg.data.min_box_size,
-        # A model that takes depth as an input reads the crop's camera points.
+        # A model that takes depth as an input reads the crop's camera points; a point model
+        # (PointPose) also the object's mask.
         points=getattr(loaded.model.hparams, "inputs", "rgb") == "rgbd",
+        mask="mask" in getattr(loaded.model, "crop_inputs", ()),
     )
     estimated = estimate_images(
         estimator,

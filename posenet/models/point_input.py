@@ -1,0 +1,136 @@
+"""The object's point cloud as a network input: its depth points inside its mask, sampled to a
+fixed count, centred on their centroid and scaled by a robust radius.
+
+The crops of :class:`posenet.data.crop_dataset.ObjectCropDataset` carry, at label resolution,
+the camera-frame points of the depth (``points``, (B, 3, L, L), 0 where the depth is missing)
+and the object's visible mask (``mask``, (B, L, L)). A pixel is one of the object's points when
+it lies on the mask and its depth is known and finite. Every sample is then brought to the same
+size and position: a point network sees ``(x - centroid) / radius``, so an object twice as far
+or twice as large gives the same input, and the pose is recovered from the network's outputs
+with ``centroid`` and ``radius`` (:class:`posenet.models.point_pose.PointPose`).
+
+Sampling: with at least ``num_points`` valid points, ``num_points`` distinct ones drawn
+uniformly; with fewer, all of them and the rest drawn again with replacement (every point is
+used at least once). The draw comes from ``generator`` when one is given (a fixed seed in
+evaluation: the same crops give the same samples) and from torch's global generator otherwise.
+
+The centroid is the mean of all valid points and the radius the ``radius_percentile`` quantile
+(linear interpolation, as numpy's default) of their distances from it, both independent of the
+draw. The 90th percentile ignores the few points of a mask edge that fall on the background
+behind the object, which a maximum would follow.
+
+A sample with fewer than ``min_points`` valid points, or a radius below ``min_radius`` (all
+points at one place), is flagged invalid (``valid`` False): its points are zeros, its centroid
+zero and its radius one, finite values a network can run on, and a model reports its pose as
+failed. Nothing is silently replaced by a guess.
+
+Convention:
+    Camera frame as OpenCV (x right, y down, z forward), metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+__all__ = ["PointCloudSample", "crop_point_cloud"]
+
+
+@dataclass(frozen=True)
+class PointCloudSample:
+    """Fixed-size point clouds of a batch of crops.
+
+    Attributes:
+        points: centred, scaled points ``(x - centroid) / radius``, (B, N, 3).
+        centroid: mean of each sample's valid camera points, metres, (B, 3).
+        radius: the robust radius of each sample, metres, (B,).
+        valid: whether each sample had enough points to be used, bool (B,).
+        count: valid points of each crop before sampling, int64 (B,).
+    """
+
+    points: Tensor
+    centroid: Tensor
+    radius: Tensor
+    valid: Tensor
+    count: Tensor
+
+
+def _quantile(sorted_values: Tensor, count: Tensor, q: float) -> Tensor:
+    """The ``q`` quantile of the first ``count`` values of each sorted row, (B,); linear
+    interpolation between order statistics (numpy's default)."""
+    position = q * (count.clamp(min=1) - 1).to(sorted_values.dtype)
+    low = position.floor().long()
+    high = position.ceil().long()
+    fraction = position - low.to(sorted_values.dtype)
+    low_value = sorted_values.gather(1, low[:, None])[:, 0]
+    high_value = sorted_values.gather(1, high[:, None])[:, 0]
+    return low_value + fraction * (high_value - low_value)
+
+
+def crop_point_cloud(
+    points: Tensor,
+    mask: Tensor,
+    num_points: int = 1024,
+    generator: torch.Generator | None = None,
+    min_points: int = 16,
+    radius_percentile: float = 90.0,
+    min_radius: float = 1e-4,
+) -> PointCloudSample:
+    """The object's point clouds of a batch of crops (see the module docstring).
+
+    Args:
+        points: camera-frame points of the depth, metres, (B, 3, L, L), 0 where missing.
+        mask: the object's visible mask, bool or {0, 1}, (B, L, L).
+        num_points: N, the points of every sample.
+        generator: the random draw's generator (a seeded one for deterministic evaluation);
+            None uses torch's global generator.
+        min_points: samples with fewer valid points are flagged invalid.
+        radius_percentile: percentile of the distances from the centroid taken as the radius.
+        min_radius: samples with a smaller radius (metres) are flagged invalid.
+
+    Returns:
+        the samples: points (B, N, 3), centroid (B, 3), radius (B,), valid (B,), count (B,).
+    """
+    if points.dim() != 4 or points.shape[1] != 3:
+        raise ValueError(f"points: expected shape (B, 3, L, L), got {tuple(points.shape)}")
+    if mask.shape != (points.shape[0], *points.shape[2:]):
+        raise ValueError(
+            f"mask: expected shape {(points.shape[0], *points.shape[2:])} to match points "
+            f"{tuple(points.shape)}, got {tuple(mask.shape)}"
+        )
+    if num_points < 1 or min_points < 1:
+        raise ValueError(
+            f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
+        )
+    if not 0.0 < radius_percentile <= 100.0:
+        raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
+    batch = points.shape[0]
+    cloud = points.flatten(2).transpose(1, 2)  # (B, P, 3)
+    valid_point = mask.flatten(1).bool() & torch.isfinite(cloud).all(dim=-1) & (cloud[..., 2] > 0)
+    cloud = torch.where(valid_point[..., None], cloud, torch.zeros_like(cloud))
+    count = valid_point.sum(dim=1)
+    weights = valid_point.to(cloud.dtype)
+    centroid = (cloud * weights[..., None]).sum(dim=1) / count.clamp(min=1)[:, None].to(cloud.dtype)
+    distance = torch.linalg.vector_norm(cloud - centroid[:, None], dim=-1)
+    distance = torch.where(valid_point, distance, torch.full_like(distance, float("inf")))
+    radius = _quantile(distance.sort(dim=1).values, count, radius_percentile / 100.0)
+    valid = (count >= min_points) & (radius >= min_radius)
+
+    # Random keys put the valid points first, in a random order: the first N are a draw without
+    # replacement, and a short sample repeats randomly chosen ones of its own.
+    device = generator.device if generator is not None else points.device
+    keys = torch.rand(cloud.shape[:2], generator=generator, device=device).to(points.device)
+    order = torch.where(valid_point, keys, keys + 2.0).argsort(dim=1)
+    slots = torch.arange(num_points, device=points.device).expand(batch, num_points)
+    repeat = torch.rand((batch, num_points), generator=generator, device=device).to(points.device)
+    repeat = (repeat * count.clamp(min=1)[:, None]).long().clamp(max=cloud.shape[1] - 1)
+    pick = torch.where(slots < count[:, None], slots, repeat)
+    sampled = cloud.gather(1, order.gather(1, pick)[..., None].expand(-1, -1, 3))
+
+    radius = torch.where(valid, radius, torch.ones_like(radius))
+    centroid = torch.where(valid[:, None], centroid, torch.zeros_like(centroid))
+    normalized = (sampled - centroid[:, None]) / radius[:, None, None]
+    normalized = torch.where(valid[:, None, None], normalized, torch.zeros_like(normalized))
+    return PointCloudSample(normalized, centroid, radius, valid, count)
