@@ -1,6 +1,7 @@
 # Evaluation entry point:
 #   python eval.py ckpt_path=outputs/<name>/<run>/checkpoints/last.ckpt [refine=icp|none] [grasp=true]
 #   python eval.py predictions=<results.csv|results.json> data.root=<dataset>
+#   python eval.py predictions=<results_*.pkl file or a folder of them>   (no data.root)
 # A checkpoint is evaluated with its run's own config.yaml (found next to the checkpoint or one
 # directory up; run_config=<path> names it) on the test split of the run's dataset; keys below
 # override it. Results go to this evaluation's own directory (outputs/eval/<date_time>-<pid>).
@@ -15,7 +16,10 @@ ckpt_path: null
 # The run's saved configuration; null: config.yaml next to the checkpoint or in its parent.
 run_config: null
 # A results file to score without a model: a BOP CSV (instance level, scene_id,im_id,obj_id,
-# score,R,t,time, t in mm) or the NOCS results JSON of posenet.metrics.nocs_map (category level).
+# score,R,t,time, t in mm) or the NOCS results JSON of posenet.metrics.nocs_map (category level),
+# or the published per-image NOCS results pickles (NOCS, SPD, SGPA, DualPoseNet, GPV-Pose,
+# HS-Pose: a .pkl file or a folder of them), which carry their own ground truths, so data.*
+# is not read (posenet.metrics.nocs_pickles; loaded with a restricted unpickler).
 predictions: null
 data:
   # Dataset root (native posenet or BOP layout); null: the run's dataset (checkpoint mode).

@@ -182,6 +182,86 @@ def test_misses_and_failed_fits_lower_exact_nocs_ap_but_not_legacy_pose_ap(
     assert summary["legacy"]["5deg5cm"] == pytest.approx(len(matched) / len(with_ground_truth))
 
 
+def _pickle_folder(folder: Path, images, predictions) -> Path:
+    from posenet.metrics.nocs_pickles import nocs_pickle_record, write_nocs_pickle
+
+    folder.mkdir()
+    for number, im in enumerate(images):
+        truths = [t.nocs_ground_truth() for t in im.targets]
+        record = nocs_pickle_record(im.image_id, predictions.get(im.image_id, []), truths)
+        write_nocs_pickle(folder / f"results_test_{number:04d}.pkl", record)
+    return folder
+
+
+def test_results_pickles_score_as_the_nocs_json_path_without_a_dataset(
+    eval_module, datasets, tmp_path
+):
+    images = _images(datasets["nocs"])
+    perfect = {
+        im.image_id: [
+            NocsPrediction(t.class_id, 1.0, t.R, t.box_center, t.extents) for t in im.targets
+        ]
+        for im in images
+    }
+    dropped = {image_id: list(entries) for image_id, entries in perfect.items()}
+    first = next(image_id for image_id, entries in dropped.items() if entries)
+    dropped[first] = dropped[first][1:]
+    summaries = {}
+    for name, predictions in (("perfect", perfect), ("dropped", dropped)):
+        folder = _pickle_folder(tmp_path / f"{name}_pkl", images, predictions)
+        pickled = _evaluate(eval_module, tmp_path / f"{name}_out_pkl", [f"predictions={folder}"])
+        json_path = write_nocs_results(tmp_path / f"{name}.json", predictions=predictions)
+        reference = _evaluate(
+            eval_module,
+            tmp_path / f"{name}_out_json",
+            [f"predictions={json_path}", f"data.root={datasets['nocs']}"],
+        ).metrics
+        metrics = pickled.metrics
+        assert metrics["level"] == "category"
+        for mode in ("exact", "legacy"):
+            assert metrics["summary"][mode] == pytest.approx(reference["summary"][mode], abs=1e-9)
+        assert set(metrics["per_class"]) == set(reference["per_class"])
+        for name_of_class, values in reference["per_class"].items():
+            assert metrics["per_class"][name_of_class] == pytest.approx(values, abs=1e-9)
+        summaries[name] = json.loads((tmp_path / f"{name}_out_pkl" / "metrics.json").read_text())[
+            "summary"
+        ]
+    for mode in ("exact", "legacy"):
+        assert all(v == pytest.approx(1.0) for v in summaries["perfect"][mode].values())
+    # One object missed of its class: recall, hence every exact AP of that class, drops below 1.
+    assert all(v < 1.0 for v in summaries["dropped"]["exact"].values())
+
+
+def test_a_single_results_pickle_scores_one_in_both_modes_for_ground_truth_predictions(
+    eval_module, tmp_path
+):
+    from posenet.metrics.nocs_map import NocsGroundTruth
+    from posenet.metrics.nocs_pickles import nocs_pickle_record, write_nocs_pickle
+
+    truths = [
+        NocsGroundTruth(1, np.eye(3), [0.0, 0.0, 0.6], [0.06, 0.2, 0.06]),
+        NocsGroundTruth(6, np.eye(3), [0.2, 0.0, 0.7], [0.12, 0.1, 0.09], handle_visible=True),
+    ]
+    predictions = [NocsPrediction(g.class_id, 0.9, g.R, g.t, g.size) for g in truths]
+    path = write_nocs_pickle(
+        tmp_path / "results_one.pkl", nocs_pickle_record("scene_1/0000", predictions, truths)
+    )
+    summary = _evaluate(eval_module, tmp_path / "out", [f"predictions={path}"]).metrics["summary"]
+    for mode in ("exact", "legacy"):
+        assert len(summary[mode]) == 8
+        assert all(value == pytest.approx(1.0) for value in summary[mode].values()), summary
+
+
+def test_an_unsafe_results_pickle_is_refused_by_eval(eval_module, tmp_path):
+    import collections
+    import pickle
+
+    path = tmp_path / "results_bad.pkl"
+    path.write_bytes(pickle.dumps(collections.OrderedDict(gt_class_ids=[1]), protocol=4))
+    with pytest.raises(ValueError, match=r"results_bad\.pkl refers to collections\.OrderedDict"):
+        _evaluate(eval_module, tmp_path / "out", [f"predictions={path}"])
+
+
 @pytest.mark.parametrize(
     "edit, message",
     [

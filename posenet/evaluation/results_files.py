@@ -5,7 +5,10 @@
   scene of the evaluated split (:data:`posenet.evaluation.scoring.IMAGES_PER_BOP_SCENE`), a BOP
   scene's are its own.
 - Category level: a NOCS results JSON (:mod:`posenet.metrics.nocs_map`) keyed by image id, failed
-  fits included (they are false positives of their class).
+  fits included (they are false positives of their class); or the published per-image results
+  pickles (:mod:`posenet.metrics.nocs_pickles`, a ``.pkl`` file or a folder of them), which carry
+  their own ground truths: :func:`read_pickled_results` builds the evaluated images from them, so
+  no dataset is needed.
 
 Reading checks every row against the evaluated images and the dataset's models, and names the
 file and line of a row that does not belong.
@@ -18,27 +21,52 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from posenet.evaluation.scoring import EvaluationImage
+import numpy as np
+
+from posenet.assets.categories import CATEGORIES, category_symmetry
+from posenet.evaluation.scoring import IMAGES_PER_BOP_SCENE, EvaluationImage, TargetObject
+from posenet.geometry.camera import DEFAULT_IMAGE_SIZE, DEFAULT_K
 from posenet.inference.estimate import PoseEstimate
 from posenet.metrics.bop import BopResult, read_bop_results, write_bop_results
-from posenet.metrics.nocs_map import NocsPrediction, read_nocs_results, write_nocs_results
+from posenet.metrics.nocs_map import (
+    NocsGroundTruth,
+    NocsPrediction,
+    read_nocs_results,
+    write_nocs_results,
+)
+from posenet.metrics.nocs_pickles import NOCS_PICKLE_SUFFIX, read_nocs_pickles
 
-__all__ = ["RESULTS_LEVELS", "read_results", "results_level", "write_results"]
+__all__ = [
+    "RESULTS_LEVELS",
+    "carries_ground_truths",
+    "read_pickled_results",
+    "read_results",
+    "results_level",
+    "write_results",
+]
 
-RESULTS_LEVELS = {".csv": "instance", ".json": "category"}
-"""The benchmark level of each results-file suffix (BOP CSV, NOCS JSON)."""
+RESULTS_LEVELS = {".csv": "instance", ".json": "category", NOCS_PICKLE_SUFFIX: "category"}
+"""The benchmark level of each results-file suffix (BOP CSV, NOCS JSON, NOCS results pickle)."""
+
+
+def carries_ground_truths(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is scored against its own ground truths (results pickles: a ``.pkl``
+    file or a folder of them) rather than a dataset's."""
+    path = Path(path)
+    return path.is_dir() or path.suffix.lower() == NOCS_PICKLE_SUFFIX
 
 
 def results_level(path: str | os.PathLike) -> str:
-    """``"instance"`` for a BOP ``.csv``, ``"category"`` for a NOCS ``.json``.
+    """``"instance"`` for a BOP ``.csv``, ``"category"`` for a NOCS ``.json`` or results pickles.
 
     Raises:
         ValueError: naming ``predictions`` for any other suffix.
     """
-    level = RESULTS_LEVELS.get(Path(path).suffix.lower())
+    level = "category" if Path(path).is_dir() else RESULTS_LEVELS.get(Path(path).suffix.lower())
     if level is None:
         raise ValueError(
-            f"predictions: expected a BOP .csv or a NOCS .json results file, got {path}"
+            "predictions: expected a BOP .csv, a NOCS .json results file, or NOCS results "
+            f"pickles (a .pkl file or a folder of them), got {path}"
         )
     return level
 
@@ -89,6 +117,11 @@ def read_results(
     """
     path = Path(path)
     level = results_level(path)
+    if carries_ground_truths(path):
+        raise ValueError(
+            f"predictions: {path} holds results pickles, which carry their own ground truths; "
+            "read them with read_pickled_results"
+        )
     if level == "instance":
         by_ids = {(image.scene_id, image.im_id): image for image in images}
         estimates = []
@@ -120,3 +153,60 @@ def read_results(
         for image_id, entries in predictions.items()
         for prediction in entries
     ]
+
+
+def _pickled_target(number: int, truth: NocsGroundTruth) -> TargetObject:
+    # A results pickle names no model: obj_id 0; the NOCS pose is the box's, so the box centre is
+    # the translation and the CAD-frame centre is zero.
+    mug = CATEGORIES[truth.class_id] == "mug"
+    return TargetObject(
+        instance_id=number,
+        obj_id=0,
+        class_id=truth.class_id,
+        R=truth.R,
+        t=truth.t,
+        center=np.zeros(3),
+        extents=truth.size,
+        symmetry=category_symmetry(CATEGORIES[truth.class_id]),
+        handle_visible=truth.handle_visible if mug else None,
+        visib_fract=1.0,
+    )
+
+
+def read_pickled_results(
+    path: str | os.PathLike,
+) -> tuple[list[EvaluationImage], list[PoseEstimate]]:
+    """The evaluated images and claimed estimates of NOCS results pickles.
+
+    Args:
+        path: a results pickle or a folder of them (:mod:`posenet.metrics.nocs_pickles`).
+
+    Returns:
+        ``(images, estimates)``: one image per pickled image (in file order, the default NOCS
+        camera, its ground truths as targets numbered from 1), and the predictions as
+        category-level estimates.
+
+    Raises:
+        ValueError: naming ``predictions`` and the file: an unsafe, corrupt or malformed pickle.
+    """
+    predictions, ground_truths = read_nocs_pickles(path)
+    images = []
+    for index, (image_id, truths) in enumerate(ground_truths.items()):
+        scene_id, im_id = divmod(index, IMAGES_PER_BOP_SCENE)
+        images.append(
+            EvaluationImage(
+                index=index,
+                image_id=image_id,
+                scene_id=scene_id,
+                im_id=im_id,
+                K=DEFAULT_K.copy(),
+                image_size=DEFAULT_IMAGE_SIZE,
+                targets=tuple(_pickled_target(k, g) for k, g in enumerate(truths, start=1)),
+            )
+        )
+    estimates = [
+        prediction.to_estimate(image_id)
+        for image_id, entries in predictions.items()
+        for prediction in entries
+    ]
+    return images, estimates

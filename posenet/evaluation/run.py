@@ -9,7 +9,8 @@ checks every option before any work, then
   results file (``predictions.csv`` in BOP's format, or ``predictions.json`` in the NOCS results
   format) plus ``estimates.json`` (every estimate's success, failure reason and stage timings);
 - predictions mode (``predictions``): reads a results file against a dataset
-  (:mod:`posenet.evaluation.results_files`);
+  (:mod:`posenet.evaluation.results_files`), or the published NOCS results pickles (a ``.pkl``
+  file or a folder of them), which carry their own ground truths (no ``data.root``);
 
 and scores the estimates (:mod:`posenet.evaluation.scoring`; with ``grasp=true`` also
 :mod:`posenet.evaluation.grasp_scoring`) into the evaluation's directory
@@ -34,7 +35,13 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from posenet.evaluation.pipeline import LEVELS, estimate_images, evaluation_crops, timing_summary
-from posenet.evaluation.results_files import read_results, results_level, write_results
+from posenet.evaluation.results_files import (
+    carries_ground_truths,
+    read_pickled_results,
+    read_results,
+    results_level,
+    write_results,
+)
 from posenet.evaluation.scoring import (
     CategoryEvaluation,
     EvaluationImage,
@@ -109,13 +116,18 @@ def check_options(cfg: DictConfig) -> None:
     if cfg.ckpt_path and not Path(str(cfg.ckpt_path)).is_file():
         raise ValueError(f"ckpt_path: no checkpoint at {cfg.ckpt_path}")
     if cfg.predictions:
-        if not Path(str(cfg.predictions)).is_file():
+        predictions = Path(str(cfg.predictions))
+        if not predictions.is_file() and not predictions.is_dir():
             raise ValueError(f"predictions: no predictions file at {cfg.predictions}")
-        results_level(str(cfg.predictions))
-        if not cfg.data.root:
+        results_level(predictions)
+        if not cfg.data.root and not carries_ground_truths(predictions):
             raise ValueError(
                 "data.root: scoring a predictions file needs the dataset it refers to "
                 "(data.root=<dataset>)"
+            )
+        if cfg.grasp and carries_ground_truths(predictions):
+            raise ValueError(
+                "grasp: grasp success needs the dataset's models, which results pickles lack"
             )
     if cfg.data.root and not Path(str(cfg.data.root)).is_dir():
         raise ValueError(f"data.root: no dataset at {cfg.data.root}")
@@ -283,6 +295,12 @@ def _from_file(cfg: DictConfig, settings: dict[str, Any]) -> _Estimated:
     from posenet.evaluation.report import qualitative_image_indices
 
     path = Path(str(cfg.predictions))
+    if carries_ground_truths(path):
+        # The pickles hold the ground truths: no dataset, no images to draw, no timings.
+        images, estimates = read_pickled_results(path)
+        return _Estimated(
+            "category", path, None, images, estimates, {}, f"predictions {path}", None
+        )
     root = Path(str(cfg.data.root))
     split = settings["split"]
     scenes, count = _scenes(root, split, cfg.data.limit)
@@ -542,16 +560,15 @@ def evaluate_checkpoint(
 
 def score_results_file(
     path: str | os.PathLike,
-    dataset: str | os.PathLike,
+    dataset: str | os.PathLike | None,
     overrides: Sequence[str] = (),
     *,
     output_dir: str | os.PathLike | None = None,
     verbose: bool = False,
 ) -> EvaluationResult:
     """``python eval.py predictions=<path> data.root=<dataset> <overrides>`` from Python: score
-    a BOP CSV (instance level) or a NOCS JSON (category level) results file."""
-    cfg = eval_config(
-        [f"predictions={Path(path)}", f"data.root={Path(dataset)}", *overrides],
-        output_dir=output_dir,
-    )
+    a BOP CSV (instance level) or a NOCS JSON (category level) results file; ``dataset`` None
+    for NOCS results pickles, which carry their ground truths."""
+    root = [] if dataset is None else [f"data.root={Path(dataset)}"]
+    cfg = eval_config([f"predictions={Path(path)}", *root, *overrides], output_dir=output_dir)
     return evaluate(cfg, verbose=verbose)

@@ -5,5 +5,7 @@
 - :mod:`posenet.metrics.bop`: BOP's MSSD, MSPD and VSD, their recalls and AR, the BOP results CSV.
 - :mod:`posenet.metrics.nocs_map`: the NOCS benchmark (3D IoU and pose mAP, exact or legacy)
   and its predictions JSON.
+- :mod:`posenet.metrics.nocs_pickles`: the published per-image NOCS results pickles, read with a
+  restricted unpickler, and written in the same format.
 - :mod:`posenet.metrics.pose_accuracy`: a torchmetrics metric for validation during training.
 """
