@@ -5,6 +5,7 @@
     python eval.py ckpt_path=... fitting=pnp refine=none          # DenseCoords from RGB only
     python eval.py predictions=results.csv data.root=data/instance  # BOP CSV, instance level
     python eval.py predictions=results.json data.root=data/nocs     # NOCS JSON, category level
+    python eval.py predictions=results_real_test/                   # NOCS results pickles
 
 The options are those of configs/eval.yaml; the work is :func:`posenet.evaluation.evaluate`
 (from Python: :func:`posenet.evaluation.evaluate_checkpoint`,

@@ -385,7 +385,20 @@ class PoseDataModule(pl.LightningDataModule):
         seed = self.seed if self._restored is None else self._restored["seed"]
         self._sampler = MixtureSampler(sizes, ratios, num_samples, seed)
         if self._restored is not None:
-            self._sampler.resume(self._restored["epoch"], self._restored["position"])
+            trainer = self.trainer
+            if trainer is not None and trainer.world_size > 1:
+                # Lightning shards the sampler's full sequence across the processes; a shortened
+                # sequence would break its indexing, and the saved position counts one rank's
+                # batches. A distributed run resumes at the start of the saved epoch instead.
+                log.warning(
+                    "resuming a %d-process run at the start of epoch %d: the position within "
+                    "the epoch is restored on one process only",
+                    trainer.world_size,
+                    self._restored["epoch"],
+                )
+                self._sampler.resume(self._restored["epoch"], 0)
+            else:
+                self._sampler.resume(self._restored["epoch"], self._restored["position"])
             self._restored = None
         return self._loader(datasets, self.batch_size, self._sampler)
 

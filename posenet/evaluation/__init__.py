@@ -3,7 +3,8 @@
 - :mod:`~posenet.evaluation.run`: one evaluation, the body of ``python eval.py``, and the
   Python API (:func:`evaluate_checkpoint`, :func:`score_results_file`).
 - :mod:`~posenet.evaluation.pipeline`: a model over a dataset's images, one estimate per target.
-- :mod:`~posenet.evaluation.results_files`: estimates to and from BOP CSV and NOCS JSON files.
+- :mod:`~posenet.evaluation.results_files`: estimates to and from BOP CSV and NOCS JSON files,
+  and the published NOCS results pickles (with their own ground truths).
 - :mod:`~posenet.evaluation.scoring`: targets, association, ADD(-S), BOP and NOCS numbers.
 - :mod:`~posenet.evaluation.grasp_scoring`: grasp success under the estimated poses.
 - :mod:`~posenet.evaluation.report`: metrics.json, metrics.md, plots and qualitative images.

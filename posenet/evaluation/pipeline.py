@@ -29,8 +29,8 @@ from posenet.inference.estimator import PoseEstimator
 __all__ = ["LEVELS", "EstimatedImages", "estimate_images", "evaluation_crops", "timing_summary"]
 
 LEVELS = {"nocs": "category", "coords": "instance", "direct": "instance"}
-_CROP_OPTIONS = ("crop_size", "label_stride", "padding", "min_box_size")
 """The benchmark level of each kind of model (:data:`posenet.inference.MODEL_KINDS`)."""
+_CROP_OPTIONS = ("crop_size", "label_stride", "padding", "min_box_size")
 
 
 @dataclass(frozen=True)
@@ -155,7 +155,12 @@ def estimate_images(
         images.append(image)
         if index in keep:
             rgb[index] = item["rgb"]
-        targets = {target.instance_id for target in image.targets}
+        # Category level claims the target's NOCS class, whatever class indices the model was
+        # trained with; instance level its obj_id.
+        targets = {
+            target.instance_id: target.class_id if level == "category" else target.obj_id
+            for target in image.targets
+        }
         items = [c for c in crops.scene_crops(item, index) if int(c["instance_id"]) in targets]
         if not items:
             continue
@@ -166,11 +171,7 @@ def estimate_images(
         results = estimator.estimate(batch, depth=item["depth"], seed=seed + index)
         seconds = sum(result.timings.total for result in results)
         for crop_item, result in zip(items, results):
-            key = (
-                int(crop_item["class_index"]) + 1
-                if level == "category"
-                else int(crop_item["obj_id"])
-            )
+            key = targets[int(crop_item["instance_id"])]
             estimates.append(result.claim(image.image_id, key, seconds))
             records.append(_record(image, crop_item, result))
     return EstimatedImages(images, estimates, records, rgb)

@@ -66,24 +66,49 @@ def _latin1_encode(text: str, encoding: str = "latin1") -> bytes:
     return text.encode("latin1")
 
 
+MAX_ARRAY_ELEMENTS = 10_000_000
+"""Most elements an array of a results pickle may declare (a results file holds tens of
+objects per image): an array's shape is allocated before its data is read, so a few bytes could
+otherwise ask for any amount of memory."""
+
+
+class _NdarrayName:
+    """What the name ``numpy.ndarray`` loads as: only :func:`_reconstruct` takes it (as NumPy's
+    pickles do), so that a pickle cannot call ``ndarray(shape)`` itself."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        raise pickle.UnpicklingError("numpy.ndarray called directly")
+
+
 def _admitted() -> dict[tuple[str, str], Callable[..., Any]]:
     # The installed NumPy's own constructors, whichever module name the writer's NumPy used.
     reconstruct = np.zeros(1).__reduce__()[0]
     frombuffer = np.zeros(1).__reduce_ex__(5)[0]
     scalar = np.float64(0).__reduce__()[0]
+
+    def bounded_reconstruct(subtype: Any, shape: Any, dtype: Any) -> np.ndarray:
+        if subtype is not _NdarrayName:
+            raise pickle.UnpicklingError(f"_reconstruct of {subtype!r}")
+        count = int(np.prod(np.atleast_1d(np.asarray(shape, dtype=np.int64))))
+        if count > MAX_ARRAY_ELEMENTS:
+            raise pickle.UnpicklingError(
+                f"an array of {count} elements (at most {MAX_ARRAY_ELEMENTS} are read)"
+            )
+        return reconstruct(np.ndarray, shape, dtype)
+
     admitted: dict[tuple[str, str], Callable[..., Any]] = {
-        ("numpy", "ndarray"): np.ndarray,
+        ("numpy", "ndarray"): _NdarrayName,
         ("numpy", "dtype"): np.dtype,
         ("_codecs", "encode"): _latin1_encode,
         ("builtins", "set"): set,
         ("builtins", "frozenset"): frozenset,
-        ("builtins", "bytearray"): bytearray,
         ("__builtin__", "set"): set,
         ("__builtin__", "frozenset"): frozenset,
     }
     for core in ("numpy.core", "numpy._core"):
-        admitted[(f"{core}.multiarray", "_reconstruct")] = reconstruct
+        admitted[(f"{core}.multiarray", "_reconstruct")] = bounded_reconstruct
         admitted[(f"{core}.multiarray", "scalar")] = scalar
+        # The array's elements come from the file's own buffer: bounded by the file's size.
         admitted[(f"{core}.numeric", "_frombuffer")] = frombuffer
     return admitted
 

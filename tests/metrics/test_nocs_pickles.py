@@ -169,3 +169,37 @@ def test_a_pickle_written_under_numpy_1_names_loads(tmp_path, protocol):
     assert loaded["pred_class_ids"].dtype == np.int32
     _, read_truths = read_nocs_pickles(tmp_path / "numpy1.pkl")
     assert list(read_truths) == ["im"]
+
+
+class _Allocates:
+    """Pickles as a call that asks for memory without carrying the data."""
+
+    def __init__(self, call):
+        self.call = call
+
+    def __reduce__(self):
+        return self.call
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        # NumPy's own array constructor, with a shape the file's few bytes cannot fill.
+        (
+            (np.zeros(1).__reduce__()[0], (np.ndarray, (10**10,), b"b")),
+            "an array of 10000000000 elements",
+        ),
+        ((np.ndarray, ((10**10,),)), "numpy.ndarray called directly"),
+    ],
+    ids=["reconstruct", "ndarray"],
+)
+def test_a_small_pickle_asking_for_a_huge_array_is_refused_before_allocating(
+    tmp_path, call, message
+):
+    path = tmp_path / "bomb.pkl"
+    path.write_bytes(pickle.dumps(_Allocates(call), protocol=2))
+    assert path.stat().st_size < 300
+    # A ValueError naming the file (NocsResultsError), before any memory is taken.
+    with pytest.raises(ValueError, match=message) as info:
+        load_nocs_pickle(path)
+    assert str(path) in str(info.value)
