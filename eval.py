@@ -14,8 +14,6 @@ The options are those of configs/eval.yaml; the work is :func:`posenet.evaluatio
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from omegaconf import DictConfig
 
@@ -28,13 +26,9 @@ def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
     except ValueError as error:
-        # A refusal names the option or file; the traceback of where it was found adds nothing.
-        print(f"eval.py: {error}", file=sys.stderr)
-        # A refusal comes before any work: the directory Hydra made for the run goes too.
-        from posenet.run_files import discard_unused_run_directory
+        from posenet.run_files import exit_refused
 
-        discard_unused_run_directory()
-        sys.exit(2)
+        exit_refused("eval.py", error)
 
 
 if __name__ == "__main__":

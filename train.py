@@ -236,13 +236,9 @@ def main(cfg: DictConfig) -> None:
     try:
         train(cfg)
     except ValueError as error:
-        # A refusal names the option or file; the traceback of where it was found adds nothing.
-        print(f"train.py: {error}", file=sys.stderr)
-        # A refusal comes before any work: the directory Hydra made for the run goes too.
-        from posenet.run_files import discard_unused_run_directory
+        from posenet.run_files import exit_refused
 
-        discard_unused_run_directory()
-        sys.exit(2)
+        exit_refused("train.py", error)
     except TrainingInterrupted as stop:
         log.error("train.py: %s", stop)
         sys.exit(128 + int(stop.signal))

@@ -25,6 +25,7 @@ import os
 import tempfile
 from datetime import datetime
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -40,6 +41,7 @@ __all__ = [
     "claim_run_directory",
     "register_run_name_resolver",
     "discard_unused_run_directory",
+    "exit_refused",
     "unique_run_name",
     "save_run_config",
     "load_run_config",
@@ -239,3 +241,15 @@ def discard_unused_run_directory(directory: str | os.PathLike | None = None) -> 
         return False
     shutil.rmtree(directory)
     return True
+
+
+def exit_refused(program: str, error: BaseException) -> NoReturn:
+    """End an entry point that refused its input: the message on one line of stderr, the
+    directory Hydra made for the run removed (:func:`discard_unused_run_directory`), exit
+    status 2. The traceback of where the refusal was found adds nothing to a message that names
+    the option or file."""
+    import sys
+
+    print(f"{program}: {error}", file=sys.stderr)
+    discard_unused_run_directory()
+    sys.exit(2)

@@ -243,6 +243,7 @@ class PoseDataModule(pl.LightningDataModule):
         self.num_workers = int(num_workers)
         self.seed = int(seed)
         self.datasets: dict[str, list[ObjectCropDataset]] = {}
+        self._object_id_list: list[int] | None = None
         self._sampler: MixtureSampler | None = None
         self._restored: dict[str, int] | None = None
 
@@ -296,15 +297,19 @@ class PoseDataModule(pl.LightningDataModule):
 
     def _object_ids(self) -> list[int] | None:
         # classes="object": class k is the k-th obj_id over every source's models.
+        # Computed once: it loads every source's models (meshes included), and every checkpoint
+        # records it (class_mapping).
         if self.classes != "object":
             return None
-        object_ids = sorted({int(i) for name in self.sources for i in self._models(name)})
-        if len(object_ids) > self.num_classes:
-            raise ValueError(
-                f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
-                f"more than the model's {self.num_classes} classes"
-            )
-        return object_ids
+        if self._object_id_list is None:
+            object_ids = sorted({int(i) for name in self.sources for i in self._models(name)})
+            if len(object_ids) > self.num_classes:
+                raise ValueError(
+                    f"num_classes: the data has {len(object_ids)} objects {object_ids}, "
+                    f"more than the model's {self.num_classes} classes"
+                )
+            self._object_id_list = object_ids
+        return list(self._object_id_list)
 
     def class_mapping(self) -> dict[str, Any]:
         """How dataset objects map to the model's classes, as checkpoints record it
@@ -312,8 +317,9 @@ class PoseDataModule(pl.LightningDataModule):
         NOCS category id - 1) or ``{"classes": "object", "object_ids": [...]}`` (class k = the
         k-th obj_id)."""
         mapping: dict[str, Any] = {"classes": self.classes}
-        if self.classes == "object":
-            mapping["object_ids"] = self._object_ids()
+        object_ids = self._object_ids()
+        if object_ids is not None:
+            mapping["object_ids"] = object_ids
         return mapping
 
     def _crops(self, stage: str) -> list[ObjectCropDataset]:

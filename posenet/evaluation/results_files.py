@@ -24,13 +24,17 @@ from typing import Any
 import numpy as np
 
 from posenet.assets.categories import CATEGORIES, category_symmetry
-from posenet.evaluation.scoring import IMAGES_PER_BOP_SCENE, EvaluationImage, TargetObject
+from posenet.evaluation.scoring import (
+    IMAGES_PER_BOP_SCENE,
+    EvaluationImage,
+    TargetObject,
+    nocs_predictions,
+)
 from posenet.geometry.camera import DEFAULT_IMAGE_SIZE, DEFAULT_K
 from posenet.inference.estimate import PoseEstimate
 from posenet.metrics.bop import BopResult, read_bop_results, write_bop_results
 from posenet.metrics.nocs_map import (
     NocsGroundTruth,
-    NocsPrediction,
     read_nocs_results,
     write_nocs_results,
 )
@@ -81,9 +85,8 @@ def write_results(
     (category) in ``directory``; returns the path."""
     directory = Path(directory)
     if level == "category":
-        predictions: dict[str, list[NocsPrediction]] = {image.image_id: [] for image in images}
-        for estimate in estimates:
-            predictions[estimate.image_id].append(NocsPrediction.from_estimate(estimate))
+        # Every evaluated image is in the file, those without estimates with an empty list.
+        predictions = {image.image_id: [] for image in images} | nocs_predictions(estimates)
         return write_nocs_results(directory / "predictions.json", predictions=predictions)
     by_id = {image.image_id: image for image in images}
     rows = [

@@ -362,8 +362,9 @@ def load_checkpoint(
         with torch.serialization.safe_globals(_checkpoint_globals()):
             model = model_class.load_from_checkpoint(str(ckpt_path), map_location=device)
     except (RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as error:
-        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise ValueError(f"ckpt_path: cannot load {ckpt_path} as a {target} ({first})") from None
+        raise ValueError(
+            f"ckpt_path: cannot load {ckpt_path} as a {target} ({_load_failure(error)})"
+        ) from None
     object_ids = None
     if classes is not None and classes.get("object_ids") is not None:
         object_ids = tuple(int(i) for i in classes["object_ids"])
