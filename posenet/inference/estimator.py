@@ -72,7 +72,8 @@ def model_kind(model: torch.nn.Module) -> str:
     kind = getattr(model, "pose_kind", None)
     if kind not in MODEL_KINDS:
         raise ValueError(
-            "model: expected a posenet pose model (Nocs, DenseCoords, DirectPose or PointPose), "
+            "model: expected a posenet pose model (Nocs, DenseCoords, DirectPose, PointPose, "
+            "PointNocs or PointCoords), "
             f"got {type(model).__name__}"
         )
     return kind

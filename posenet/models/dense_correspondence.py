@@ -2,7 +2,10 @@
 
 The shared machinery of :class:`~posenet.models.dense_coords.DenseCoords` (instance level,
 coordinates normalised by the object's extent, rigid fit) and :class:`~posenet.models.nocs.Nocs`
-(category level, NOCS coordinates, similarity fit). An encoder-decoder predicts, at a reduced
+(category level, NOCS coordinates, similarity fit), here from the RGB(-D) crop
+(:class:`DenseCorrespondence`) and in :mod:`posenet.models.point_correspondence` from the
+object's depth points; :class:`CorrespondenceModel` is what they share (coordinate frames, the
+pose fit, validation and test). An encoder-decoder predicts, at a reduced
 resolution, per class a mask logit and three coordinates, regressed in [0, 1] (L1) or classified
 into bins per axis (cross-entropy); the channels of the crop's class are kept. Losses are a mask
 BCE and the coordinate loss on visible pixels, the minimum over the ground truth under each
@@ -46,43 +49,25 @@ from posenet.models.losses import (
 from posenet.models.metric_logging import log_pose_accuracy
 from posenet.models.optimization import configure_optimization, optimization_options
 
-__all__ = ["DenseCorrespondence"]
+__all__ = ["CorrespondenceModel", "DenseCorrespondence"]
 
 
-class DenseCorrespondence(pl.LightningModule):
-    """Mask and normalised coordinates per pixel, and poses fitted to them.
+class CorrespondenceModel(pl.LightningModule):
+    """What every dense correspondence model shares: coordinate frames, the pose fit and its
+    metrics.
 
-    Subclasses fix the coordinate frame (:attr:`frame`): "extent" normalises object
-    coordinates by the model's bounding box per axis and fits a rigid pose; "nocs" normalises
-    by the box diagonal (NOCS) and fits a similarity (scale, rotation, translation).
-
-    Args:
-        num_classes: objects (instance level) or categories (category level) with own outputs.
-        coordinates: "l1" (regression) or "bins" (classification into ``bins`` per axis).
-        bins: bins per axis for "bins".
-        encoder: "small", "resnet18" or "resnet34".
-        weights_path: a local ResNet state_dict; None for random weights.
-        base_channels: first-level channels of the small encoder.
-        levels: levels of the small encoder.
-        output_stride: input pixels per output pixel (2: 64 px crops give 32 px maps).
-        decoder_width: channels of the decoder's coarsest step.
-        inputs: "rgb", or "rgbd" to add the crop's depth as normalised camera points
-            (:func:`posenet.models.geometric_input.depth_input`); "rgbd" batches need
-            ``points`` and ``K_crop``.
-        stem_stride: stride of the small encoder's first level (2 skips the full-resolution
-            level, which a stride-2 output does not use).
-        global_context: give the decoder the crop's mean feature at every pixel
-            (:class:`posenet.models.backbones.UNetDecoder`).
-        mask_weight: weight of the mask loss.
-        coordinate_weight: weight of the coordinate loss.
-        mask_threshold: probability above which a pixel is used for the fit.
-        ransac_threshold: RANSAC inlier threshold, a fraction of the model diameter.
-        ransac_iterations: most RANSAC hypotheses per object.
-        optimization: optimiser and schedule
-            (:func:`posenet.models.optimization.optimization_options`).
+    A subclass builds its network and defines :meth:`predict` (a batch of crops to mask logits
+    (B, L, L) and coordinate outputs on the crop's label grid), :meth:`decode_coordinates` and
+    :meth:`_loss` (the training loss first, then its terms, named by :attr:`loss_names`).
+    Subclasses fix the coordinate frame (:attr:`frame`): "extent" normalises object coordinates
+    by the model's bounding box per axis and fits a rigid pose; "nocs" normalises by the box
+    diagonal (NOCS) and fits a similarity (scale, rotation, translation).
     """
 
     frame: str = "extent"
+
+    loss_names: tuple[str, ...] = ("loss",)
+    """Names of :meth:`_loss`'s outputs, logged under ``train/``."""
 
     @property
     def pose_kind(self) -> str:
@@ -90,28 +75,11 @@ class DenseCorrespondence(pl.LightningModule):
         (a rigid pose) (:func:`posenet.inference.estimator.model_kind`)."""
         return "nocs" if self.frame == "nocs" else "coords"
 
-    def __init__(
-        self,
-        num_classes: int,
-        coordinates: str = "l1",
-        bins: int = 32,
-        encoder: str = "small",
-        weights_path: str | os.PathLike | None = None,
-        base_channels: int = 16,
-        levels: int = 5,
-        output_stride: int = 2,
-        decoder_width: int = 128,
-        inputs: str = "rgb",
-        stem_stride: int = 1,
-        global_context: bool = False,
-        mask_weight: float = 1.0,
-        coordinate_weight: float = 1.0,
-        mask_threshold: float = 0.5,
-        ransac_threshold: float = 0.1,
-        ransac_iterations: int = 128,
-        optimization: Mapping[str, Any] | None = None,
+    @staticmethod
+    def check_options(
+        num_classes: int, coordinates: str, bins: int, optimization: Mapping[str, Any] | None
     ) -> None:
-        super().__init__()
+        """Refuse options every correspondence model shares, naming the argument."""
         if coordinates not in COORDINATE_LOSSES:
             raise ValueError(
                 f"coordinates: unknown kind {coordinates!r}; "
@@ -122,29 +90,21 @@ class DenseCorrespondence(pl.LightningModule):
         if coordinates == "bins" and bins < 2:
             raise ValueError(f"bins: expected >= 2 bins per axis, got {bins}")
         optimization_options(optimization)
-        channels = input_channels(inputs)
-        self.save_hyperparameters()
-        self.normalize_image = ImageNormalization()
-        self.network = EncoderDecoder(
-            encoder,
-            output_stride,
-            weights_path,
-            base_channels,
-            levels,
-            decoder_width,
-            in_channels=channels,
-            stem_stride=stem_stride,
-            global_context=global_context,
-        )
-        self.per_class = 1 + 3 * (bins if coordinates == "bins" else 1)
-        width = self.network.out_channels
-        self.head = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
-        # The last 1x1 convolution of every class, applied only for the crop's class.
-        self.class_weight = nn.Parameter(torch.empty(num_classes, self.per_class, width))
-        self.class_bias = nn.Parameter(torch.zeros(num_classes, self.per_class))
-        nn.init.kaiming_uniform_(self.class_weight.view(-1, width), a=5**0.5)
-        self.val_accuracy = PoseAccuracy()
-        self.test_accuracy = PoseAccuracy()
+
+    def predict(self, batch: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Mask logits (B, L, L) and coordinate outputs of the crop's class: for "l1",
+        coordinates in [0, 1] (B, 3, L, L), for "bins", logits (B, 3, bins, L, L)."""
+        raise NotImplementedError
+
+    def decode_coordinates(self, prediction: Tensor) -> Tensor:
+        """Coordinates in [0, 1] (B, 3, L, L) of the network's coordinate output (bin centres
+        of the most likely bins for "bins")."""
+        if self.hparams.coordinates == "bins":
+            return (prediction.argmax(dim=2).to(prediction.dtype) + 0.5) / self.hparams.bins
+        return prediction
+
+    def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, ...]:
+        raise NotImplementedError
 
     # ----------------------------------------------------------------- coordinate frames
     def normalize(self, coords: Tensor, batch: dict[str, Tensor]) -> Tensor:
@@ -181,74 +141,13 @@ class DenseCorrespondence(pl.LightningModule):
             return batch["diagonal"].unsqueeze(-1)  # (B, 1): the same for the three axes
         return batch["extents"]
 
-    # ----------------------------------------------------------------- network
-    def forward(
-        self,
-        rgb: Tensor,
-        class_index: Tensor,
-        points: Tensor | None = None,
-        K_crop: Tensor | None = None,
-    ) -> tuple[Tensor, Tensor]:
-        """Mask logits and coordinate outputs of the crop's class.
-
-        Args:
-            rgb: crops in [0, 1], shape (B, 3, S, S).
-            class_index: class of each crop, (B,) int64 in [0, num_classes).
-            points: camera points of the crop's depth, (B, 3, L, L), for ``inputs="rgbd"``.
-            K_crop: intrinsics of the label-resolution crop, (B, 3, 3), for ``inputs="rgbd"``.
-
-        Returns:
-            mask logits (B, L, L) and, for "l1", coordinates in [0, 1] (B, 3, L, L), for
-            "bins", logits (B, 3, bins, L, L).
-        """
-        if class_index.shape != rgb.shape[:1]:
-            raise ValueError(
-                f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}"
-            )
-        if bool((class_index < 0).any() or (class_index >= self.hparams.num_classes).any()):
-            raise ValueError(
-                f"class_index: expected values in [0, {self.hparams.num_classes}), "
-                f"got {class_index.tolist()}"
-            )
-        image = network_input(self.normalize_image(rgb), self.hparams.inputs, points, K_crop)
-        features = self.head(self.network(image))
-        b, _, h, w = features.shape
-        weight, bias = self.class_weight[class_index], self.class_bias[class_index]
-        out = torch.einsum("bpf,bfhw->bphw", weight, features) + bias[..., None, None]
-        mask_logits = out[:, 0]
-        if self.hparams.coordinates == "bins":
-            return mask_logits, out[:, 1:].reshape(b, 3, self.hparams.bins, h, w)
-        return mask_logits, torch.sigmoid(out[:, 1:])
-
-    def predict(self, batch: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
-        """:meth:`forward` on a batch of crops: the inputs it needs are read from the batch."""
-        return self(batch["rgb"], batch["class_index"], batch.get("points"), batch.get("K_crop"))
-
-    def decode_coordinates(self, prediction: Tensor) -> Tensor:
-        """Coordinates in [0, 1] (B, 3, L, L) of the network's coordinate output (bin centres
-        of the most likely bins for "bins")."""
-        if self.hparams.coordinates == "bins":
-            return (prediction.argmax(dim=2).to(prediction.dtype) + 0.5) / self.hparams.bins
-        return prediction
-
-    # ----------------------------------------------------------------- losses
-    def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
-        mask_logits, prediction = self.predict(batch)
-        mask = batch["mask"]
-        candidates = symmetric_coordinate_targets(batch["coords"], batch["symmetry_transforms"])
-        targets = self.normalize(candidates, batch).clamp(0.0, 1.0)
-        coordinate = symmetric_coordinate_loss(prediction, targets, mask, self.hparams.coordinates)
-        mask_term = mask_loss(mask_logits, mask)
-        total = self.hparams.mask_weight * mask_term + self.hparams.coordinate_weight * coordinate
-        return total, mask_term, coordinate
-
+    # ----------------------------------------------------------------- training
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        total, mask_term, coordinate = self._loss(batch)
-        size = batch["rgb"].shape[0]
-        self.log("train/loss", total, prog_bar=True, batch_size=size)
-        self.log("train/mask_loss", mask_term, batch_size=size)
-        self.log("train/coordinate_loss", coordinate, batch_size=size)
-        return total
+        terms = self._loss(batch)
+        size = batch["mask"].shape[0]
+        for name, value in zip(self.loss_names, terms, strict=True):
+            self.log(f"train/{name}", value, prog_bar=name == "loss", batch_size=size)
+        return terms[0]
 
     # ----------------------------------------------------------------- pose fitting
     def fit_pose(
@@ -259,8 +158,8 @@ class DenseCorrespondence(pl.LightningModule):
         :func:`~posenet.inference.dense_fitting.fit_rigid`: SPD's corrected RANSAC-Umeyama).
 
         Args:
-            batch: a batch with ``rgb``, ``class_index``, ``points``, ``center``, ``extents`` and
-                ``diagonal``.
+            batch: a batch with the model's inputs (:meth:`predict`), ``points``, ``center``,
+                ``extents`` and ``diagonal``.
             seed: seed of the RANSAC samples.
 
         Returns:
@@ -271,7 +170,10 @@ class DenseCorrespondence(pl.LightningModule):
         normalized = self.decode_coordinates(prediction)
         points = batch["points"]
         valid = (
-            (torch.sigmoid(mask_logits) > self.hparams.mask_threshold) & (points[:, 2] > 0)
+            # A model without a predicted mask (PointCorrespondence) has no threshold: its
+            # logits are +-20.
+            (torch.sigmoid(mask_logits) > self.hparams.get("mask_threshold", 0.5))
+            & (points[:, 2] > 0)
         ).flatten(1)
         dst = flatten_crop_grid(points).double()
         options = {
@@ -335,8 +237,8 @@ class DenseCorrespondence(pl.LightningModule):
         )
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
-        total, _, _ = self._loss(batch)
-        self.log("val/loss", total, batch_size=batch["rgb"].shape[0], sync_dist=True)
+        total = self._loss(batch)[0]
+        self.log("val/loss", total, batch_size=batch["mask"].shape[0], sync_dist=True)
         self._evaluate(batch, batch_idx, self.val_accuracy)
 
     def on_validation_epoch_end(self) -> None:
@@ -350,3 +252,140 @@ class DenseCorrespondence(pl.LightningModule):
 
     def configure_optimizers(self) -> dict:
         return configure_optimization(self, self.hparams.optimization)
+
+
+class DenseCorrespondence(CorrespondenceModel):
+    """Mask and normalised coordinates per pixel, and poses fitted to them.
+
+    Subclasses fix the coordinate frame (:attr:`frame`): "extent" normalises object
+    coordinates by the model's bounding box per axis and fits a rigid pose; "nocs" normalises
+    by the box diagonal (NOCS) and fits a similarity (scale, rotation, translation).
+
+    Args:
+        num_classes: objects (instance level) or categories (category level) with own outputs.
+        coordinates: "l1" (regression) or "bins" (classification into ``bins`` per axis).
+        bins: bins per axis for "bins".
+        encoder: "small", "resnet18" or "resnet34".
+        weights_path: a local ResNet state_dict; None for random weights.
+        base_channels: first-level channels of the small encoder.
+        levels: levels of the small encoder.
+        output_stride: input pixels per output pixel (2: 64 px crops give 32 px maps).
+        decoder_width: channels of the decoder's coarsest step.
+        inputs: "rgb", or "rgbd" to add the crop's depth as normalised camera points
+            (:func:`posenet.models.geometric_input.depth_input`); "rgbd" batches need
+            ``points`` and ``K_crop``.
+        stem_stride: stride of the small encoder's first level (2 skips the full-resolution
+            level, which a stride-2 output does not use).
+        global_context: give the decoder the crop's mean feature at every pixel
+            (:class:`posenet.models.backbones.UNetDecoder`).
+        mask_weight: weight of the mask loss.
+        coordinate_weight: weight of the coordinate loss.
+        mask_threshold: probability above which a pixel is used for the fit.
+        ransac_threshold: RANSAC inlier threshold, a fraction of the model diameter.
+        ransac_iterations: most RANSAC hypotheses per object.
+        optimization: optimiser and schedule
+            (:func:`posenet.models.optimization.optimization_options`).
+    """
+
+    loss_names = ("loss", "mask_loss", "coordinate_loss")
+
+    def __init__(
+        self,
+        num_classes: int,
+        coordinates: str = "l1",
+        bins: int = 32,
+        encoder: str = "small",
+        weights_path: str | os.PathLike | None = None,
+        base_channels: int = 16,
+        levels: int = 5,
+        output_stride: int = 2,
+        decoder_width: int = 128,
+        inputs: str = "rgb",
+        stem_stride: int = 1,
+        global_context: bool = False,
+        mask_weight: float = 1.0,
+        coordinate_weight: float = 1.0,
+        mask_threshold: float = 0.5,
+        ransac_threshold: float = 0.1,
+        ransac_iterations: int = 128,
+        optimization: Mapping[str, Any] | None = None,
+    ) -> None:
+        super().__init__()
+        self.check_options(num_classes, coordinates, bins, optimization)
+        channels = input_channels(inputs)
+        self.save_hyperparameters()
+        self.normalize_image = ImageNormalization()
+        self.network = EncoderDecoder(
+            encoder,
+            output_stride,
+            weights_path,
+            base_channels,
+            levels,
+            decoder_width,
+            in_channels=channels,
+            stem_stride=stem_stride,
+            global_context=global_context,
+        )
+        self.per_class = 1 + 3 * (bins if coordinates == "bins" else 1)
+        width = self.network.out_channels
+        self.head = nn.Sequential(nn.Conv2d(width, width, 3, padding=1), nn.ReLU(inplace=True))
+        # The last 1x1 convolution of every class, applied only for the crop's class.
+        self.class_weight = nn.Parameter(torch.empty(num_classes, self.per_class, width))
+        self.class_bias = nn.Parameter(torch.zeros(num_classes, self.per_class))
+        nn.init.kaiming_uniform_(self.class_weight.view(-1, width), a=5**0.5)
+        self.val_accuracy = PoseAccuracy()
+        self.test_accuracy = PoseAccuracy()
+
+    # ----------------------------------------------------------------- network
+    def forward(
+        self,
+        rgb: Tensor,
+        class_index: Tensor,
+        points: Tensor | None = None,
+        K_crop: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor]:
+        """Mask logits and coordinate outputs of the crop's class.
+
+        Args:
+            rgb: crops in [0, 1], shape (B, 3, S, S).
+            class_index: class of each crop, (B,) int64 in [0, num_classes).
+            points: camera points of the crop's depth, (B, 3, L, L), for ``inputs="rgbd"``.
+            K_crop: intrinsics of the label-resolution crop, (B, 3, 3), for ``inputs="rgbd"``.
+
+        Returns:
+            mask logits (B, L, L) and, for "l1", coordinates in [0, 1] (B, 3, L, L), for
+            "bins", logits (B, 3, bins, L, L).
+        """
+        if class_index.shape != rgb.shape[:1]:
+            raise ValueError(
+                f"class_index: expected shape ({rgb.shape[0]},), got {tuple(class_index.shape)}"
+            )
+        if bool((class_index < 0).any() or (class_index >= self.hparams.num_classes).any()):
+            raise ValueError(
+                f"class_index: expected values in [0, {self.hparams.num_classes}), "
+                f"got {class_index.tolist()}"
+            )
+        image = network_input(self.normalize_image(rgb), self.hparams.inputs, points, K_crop)
+        features = self.head(self.network(image))
+        b, _, h, w = features.shape
+        weight, bias = self.class_weight[class_index], self.class_bias[class_index]
+        out = torch.einsum("bpf,bfhw->bphw", weight, features) + bias[..., None, None]
+        mask_logits = out[:, 0]
+        if self.hparams.coordinates == "bins":
+            return mask_logits, out[:, 1:].reshape(b, 3, self.hparams.bins, h, w)
+        return mask_logits, torch.sigmoid(out[:, 1:])
+
+    def predict(self, batch: Mapping[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """:meth:`forward` on a batch of crops: the inputs it needs are read from the batch."""
+        return self(batch["rgb"], batch["class_index"], batch.get("points"), batch.get("K_crop"))
+
+    # ----------------------------------------------------------------- losses
+    def _loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        mask_logits, prediction = self.predict(batch)
+        mask = batch["mask"]
+        candidates = symmetric_coordinate_targets(batch["coords"], batch["symmetry_transforms"])
+        targets = self.normalize(candidates, batch).clamp(0.0, 1.0)
+        coordinate = symmetric_coordinate_loss(prediction, targets, mask, self.hparams.coordinates)
+        mask_term = mask_loss(mask_logits, mask)
+        total = self.hparams.mask_weight * mask_term + self.hparams.coordinate_weight * coordinate
+        return total, mask_term, coordinate

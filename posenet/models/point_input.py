@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["PointCloudSample", "crop_point_cloud"]
+__all__ = ["PointCloudSample", "crop_point_cloud", "valid_crop_points"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,8 @@ class PointCloudSample:
         radius: the robust radius of each sample, metres, (B,).
         valid: whether each sample had enough points to be used, bool (B,).
         count: valid points of each crop before sampling, int64 (B,).
+        index: the crop pixel of each sampled point, an index into the flattened L x L grid,
+            int64 (B, N); meaningful where ``valid``.
     """
 
     points: Tensor
@@ -55,6 +57,30 @@ class PointCloudSample:
     radius: Tensor
     valid: Tensor
     count: Tensor
+    index: Tensor
+
+
+def valid_crop_points(points: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
+    """The crops' camera points as clouds over their pixels and which of them are the object's.
+
+    Args:
+        points: camera-frame points of the depth, metres, (B, 3, L, L), 0 where missing.
+        mask: the object's visible mask, bool or {0, 1}, (B, L, L).
+
+    Returns:
+        the points (B, L*L, 3), zero where not valid, and the valid ones (B, L*L) bool: on the
+        mask, with a known, finite, positive depth.
+    """
+    if points.dim() != 4 or points.shape[1] != 3:
+        raise ValueError(f"points: expected shape (B, 3, L, L), got {tuple(points.shape)}")
+    if mask.shape != (points.shape[0], *points.shape[2:]):
+        raise ValueError(
+            f"mask: expected shape {(points.shape[0], *points.shape[2:])} to match points "
+            f"{tuple(points.shape)}, got {tuple(mask.shape)}"
+        )
+    cloud = points.flatten(2).transpose(1, 2)
+    valid = mask.flatten(1).bool() & torch.isfinite(cloud).all(dim=-1) & (cloud[..., 2] > 0)
+    return torch.where(valid[..., None], cloud, torch.zeros_like(cloud)), valid
 
 
 def _quantile(sorted_values: Tensor, count: Tensor, q: float) -> Tensor:
@@ -91,15 +117,10 @@ def crop_point_cloud(
         min_radius: samples with a smaller radius (metres) are flagged invalid.
 
     Returns:
-        the samples: points (B, N, 3), centroid (B, 3), radius (B,), valid (B,), count (B,).
+        the samples: points (B, N, 3), centroid (B, 3), radius (B,), valid (B,), count (B,),
+        index (B, N).
     """
-    if points.dim() != 4 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (B, 3, L, L), got {tuple(points.shape)}")
-    if mask.shape != (points.shape[0], *points.shape[2:]):
-        raise ValueError(
-            f"mask: expected shape {(points.shape[0], *points.shape[2:])} to match points "
-            f"{tuple(points.shape)}, got {tuple(mask.shape)}"
-        )
+    cloud, valid_point = valid_crop_points(points, mask)
     if num_points < 1 or min_points < 1:
         raise ValueError(
             f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
@@ -107,9 +128,6 @@ def crop_point_cloud(
     if not 0.0 < radius_percentile <= 100.0:
         raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
     batch = points.shape[0]
-    cloud = points.flatten(2).transpose(1, 2)  # (B, P, 3)
-    valid_point = mask.flatten(1).bool() & torch.isfinite(cloud).all(dim=-1) & (cloud[..., 2] > 0)
-    cloud = torch.where(valid_point[..., None], cloud, torch.zeros_like(cloud))
     count = valid_point.sum(dim=1)
     weights = valid_point.to(cloud.dtype)
     centroid = (cloud * weights[..., None]).sum(dim=1) / count.clamp(min=1)[:, None].to(cloud.dtype)
@@ -127,10 +145,11 @@ def crop_point_cloud(
     repeat = torch.rand((batch, num_points), generator=generator, device=device).to(points.device)
     repeat = (repeat * count.clamp(min=1)[:, None]).long().clamp(max=cloud.shape[1] - 1)
     pick = torch.where(slots < count[:, None], slots, repeat)
-    sampled = cloud.gather(1, order.gather(1, pick)[..., None].expand(-1, -1, 3))
+    index = order.gather(1, pick)
+    sampled = cloud.gather(1, index[..., None].expand(-1, -1, 3))
 
     radius = torch.where(valid, radius, torch.ones_like(radius))
     centroid = torch.where(valid[:, None], centroid, torch.zeros_like(centroid))
     normalized = (sampled - centroid[:, None]) / radius[:, None, None]
     normalized = torch.where(valid[:, None, None], normalized, torch.zeros_like(normalized))
-    return PointCloudSample(normalized, centroid, radius, valid, count)
+    return PointCloudSample(normalized, centroid, radius, valid, count, index)

@@ -57,3 +57,42 @@ def test_a_smoke_trained_point_model_evaluates_end_to_end(train_module, tmp_path
     # Every crop of the tiny test split has enough points: each gets an estimate.
     assert records and all(r["success"] for r in records)
     assert Path(out / "metrics.json").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("experiment", "level", "kind"),
+    [("nocs_points", "category", "nocs"), ("coords_points", "instance", "coords")],
+)
+def test_a_smoke_trained_point_correspondence_model_evaluates_end_to_end(
+    train_module, tmp_path, experiment, level, kind
+):
+    from hydra import compose, initialize_config_dir
+
+    from posenet.evaluation import run
+
+    overrides = [
+        f"experiment={experiment}",
+        "debug=smoke",
+        f"data.sources.synthetic.root={tmp_path / 'data'}",
+        "test=false",
+    ]
+    result = train_module.train(compose_train_config(overrides, tmp_path / "train"))
+    out = tmp_path / "eval"
+    fixed = [
+        f"ckpt_path={result['checkpoint']}",
+        f"paths.root_dir={REPO_ROOT}",
+        f"paths.output_dir={out}",
+        "progress=false",
+        "num_qualitative=0",
+        "torch_threads=1",
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("eval", overrides=fixed)
+    metrics = run.evaluate(cfg, verbose=False).metrics
+    assert metrics["level"] == level and metrics["settings"]["model"] == kind
+    assert metrics["summary"]["targets"] > 0
+    records = json.loads((out / "estimates.json").read_text())
+    # One record per object of the test split, each claimed by its image: the point model's
+    # crops carry the mask and points it reads, whether or not its untrained fit succeeds.
+    assert len(records) == metrics["summary"]["targets"]
