@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from benchmarks import bench_fitting, bench_icp, harness
+from benchmarks import bench_fitting, bench_icp, bench_inference, harness
 from benchmarks import run as runner
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -190,3 +190,16 @@ def test_the_committed_results_pages_are_what_their_json_files_give(tmp_path, ca
     some.write_text(json.dumps(record))
     assert main(["--check", "--root", str(root)]) == 1
     assert main(["--root", str(root)]) == 0 and main(["--check", "--root", str(root)]) == 0
+
+
+def test_quick_inference_benchmark_times_a_point_model_per_object(results_dir, tmp_path):
+    args = list(bench_inference.QUICK_ARGS)
+    args[args.index("--data-root") + 1] = str(tmp_path / "data")
+    bench_inference.main([*args, "--objects", "1", "3", "--devices", "cpu"])
+    rows = _rows(results_dir / "inference.json")
+    assert [(r["experiment"], r["model"], r["objects per call"]) for r in rows] == [
+        ("nocs_points", "PointNocs", 1),
+        ("nocs_points", "PointNocs", 3),
+    ]
+    assert all(math.isfinite(r["ms per object"]) and r["ms per object"] > 0 for r in rows)
+    assert rows[0]["parameters"] > 10_000

@@ -15,7 +15,7 @@ treat both alike:
 - in training the network sees ``num_points`` sampled points and its outputs are written at
   their pixels; the loss is taken there only;
 - in evaluation the global feature comes from a sample drawn with ``eval_seed`` and the outputs
-  are asked for at every valid pixel of the crop, which all enter the fit.
+  are asked for at every valid pixel of the crop (and only there), which all enter the fit.
 
 The mask logits are not predicted: they are +20 at the pixels that have outputs and -20
 elsewhere, so the fit and the estimator use exactly those pixels. The mask therefore comes from
@@ -133,15 +133,22 @@ class PointCorrespondence(CorrespondenceModel):
         if self.training:
             outputs = self.network(sample.points, class_index)
             index = sample.index
-            observed = torch.zeros(b, h * w, dtype=torch.bool, device=points.device)
-            observed.scatter_(1, index, True)
-            grid = outputs.new_zeros(b, outputs.shape[1], h * w)
-            grid = grid.scatter(2, index[:, None].expand_as(outputs), outputs)
+            has_output = torch.ones_like(index, dtype=torch.bool)
         else:
-            cloud, observed = valid_crop_points(points, batch["mask"])
-            query = (cloud - sample.centroid[:, None]) / sample.radius[:, None, None]
-            query = torch.where(observed[..., None], query, torch.zeros_like(query))
-            grid = self.network(sample.points, class_index, query)
+            # Outputs at every valid pixel: the valid pixels first (a stable sort keeps their
+            # order), as many columns as the crop with the most, so that the network does not
+            # run on the background.
+            cloud, valid = valid_crop_points(points, batch["mask"])
+            columns = max(int(valid.sum(dim=1).max()), 1)
+            index = (~valid).to(torch.uint8).argsort(dim=1, stable=True)[:, :columns]
+            has_output = valid.gather(1, index)
+            query = cloud.gather(1, index[..., None].expand(-1, -1, 3))
+            query = (query - sample.centroid[:, None]) / sample.radius[:, None, None]
+            outputs = self.network(sample.points, class_index, query)
+        observed = torch.zeros(b, h * w, dtype=torch.bool, device=points.device)
+        observed.scatter_(1, index, has_output)
+        grid = outputs.new_zeros(b, outputs.shape[1], h * w)
+        grid = grid.scatter(2, index[:, None].expand_as(outputs), outputs)
         observed &= sample.valid[:, None]
         grid = torch.where(observed[:, None], grid, torch.zeros_like(grid))
         mask_logits = torch.where(observed, _OBSERVED_LOGIT, -_OBSERVED_LOGIT).to(grid.dtype)

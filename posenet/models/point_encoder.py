@@ -180,8 +180,15 @@ class PointNetDense(nn.Module):
         if query is not None:
             local = self._local(query, one_hot)
         count = local.shape[-1]
-        features = self.head(
-            torch.cat([local, pooled.expand(-1, -1, count), one_hot.expand(-1, -1, count)], 1)
-        )
+        cloud_wide = torch.cat([pooled, one_hot], 1)  # (B, C, 1): the same for every point
+        if len(self.head) == 0:
+            features = torch.cat([local, cloud_wide.expand(-1, -1, count)], 1)
+        else:
+            # The first head layer on [local, global, class] is W_local local + W_cloud cloud:
+            # the cloud's term once per cloud, not once per point (a third of the work).
+            weight = self.head[0].weight[..., 0]
+            split = local.shape[1]
+            features = F.conv1d(local, weight[:, :split, None]) + weight[:, split:] @ cloud_wide
+            features = self.head[1:](features)
         weight, bias = self.class_weight[class_index], self.class_bias[class_index]
         return torch.einsum("bof,bfq->boq", weight, features) + bias[..., None]

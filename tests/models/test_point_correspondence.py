@@ -167,3 +167,20 @@ def test_trains_on_real_crops(fake_scenes):
     assert min(losses[-5:]) < losses[0], (losses[0], losses[-5:])
     estimator = PoseEstimator(model)
     assert estimator.kind == "nocs"
+
+
+def test_the_head_equals_pointnet_segmentation_on_concatenated_features():
+    # PointNet's segmentation head takes [point feature, global feature, class] per point; the
+    # network applies the first layer's cloud-wide part once per cloud. Same outputs.
+    torch.manual_seed(0)
+    net = PointNetDense(6, num_classes=3, local_widths=(8, 16), global_widths=(32,)).eval()
+    points, query = torch.randn(2, 40, 3), torch.randn(2, 25, 3)
+    class_index = torch.tensor([2, 0])
+    one_hot = torch.nn.functional.one_hot(class_index, 3).float()[..., None]
+    pooled = net.pool(net._local(points, one_hot)).amax(dim=-1, keepdim=True)
+    local = net._local(query, one_hot)
+    concatenated = torch.cat([local, pooled.expand(-1, -1, 25), one_hot.expand(-1, -1, 25)], 1)
+    features = net.head(concatenated)
+    expected = torch.einsum("bof,bfq->boq", net.class_weight[class_index], features)
+    expected = expected + net.class_bias[class_index][..., None]
+    torch.testing.assert_close(net(points, class_index, query), expected, rtol=1e-5, atol=1e-6)
