@@ -7,4 +7,3 @@ defaults:
 
 _target_: posenet.models.point_correspondence.PointCoords
 coordinates: l1
-bins: 64

@@ -235,7 +235,8 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
     if loaded.classes is None:
         raise ValueError(
             f"ckpt_path: {ckpt} is a {type(loaded.model).__name__}, which estimates no object "
-            "poses (eval.py evaluates Nocs, DenseCoords, DirectPose and PointPose checkpoints)"
+            "poses (eval.py evaluates Nocs, DenseCoords, DirectPose, PointPose, PointNocs and "
+            "PointCoords checkpoints)"
         )
     split = settings["split"]
     root = (

@@ -162,7 +162,8 @@ class PoseEstimator:
                     else ("a direct model predicts no mask to select the observed depth")
                 )
                 raise ValueError(
-                    f"refine: 'icp' refines DenseCoords estimates only; {why}; use refine=none"
+                    f"refine: 'icp' refines instance-coordinate estimates only (DenseCoords, "
+                    f"PointCoords); {why}; use refine=none"
                 )
             if not models:
                 raise ValueError(

@@ -69,6 +69,11 @@ class CorrespondenceModel(pl.LightningModule):
     loss_names: tuple[str, ...] = ("loss",)
     """Names of :meth:`_loss`'s outputs, logged under ``train/``."""
 
+    def __init__(self) -> None:
+        super().__init__()
+        self.val_accuracy = PoseAccuracy()
+        self.test_accuracy = PoseAccuracy()
+
     @property
     def pose_kind(self) -> str:
         """What the estimator fits to the outputs: ``"nocs"`` (a similarity) or ``"coords"``
@@ -333,8 +338,6 @@ class DenseCorrespondence(CorrespondenceModel):
         self.class_weight = nn.Parameter(torch.empty(num_classes, self.per_class, width))
         self.class_bias = nn.Parameter(torch.zeros(num_classes, self.per_class))
         nn.init.kaiming_uniform_(self.class_weight.view(-1, width), a=5**0.5)
-        self.val_accuracy = PoseAccuracy()
-        self.test_accuracy = PoseAccuracy()
 
     # ----------------------------------------------------------------- network
     def forward(

@@ -14,8 +14,10 @@ treat both alike:
 
 - in training the network sees ``num_points`` sampled points and its outputs are written at
   their pixels; the loss is taken there only;
-- in evaluation the global feature comes from a sample drawn with ``eval_seed`` and the outputs
-  are asked for at every valid pixel of the crop (and only there), which all enter the fit.
+- in evaluation the global feature comes from a sample drawn with ``eval_seed`` (the same draw
+  for every crop, so that a crop's outputs do not depend on the other crops of its batch) and
+  the outputs are asked for at every valid pixel of the crop (and only there), which all enter
+  the fit.
 
 The mask logits are not predicted: they are +20 at the pixels that have outputs and -20
 elsewhere, so the fit and the estimator use exactly those pixels. The mask therefore comes from
@@ -32,7 +34,6 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from posenet.metrics.pose_accuracy import PoseAccuracy
 from posenet.models.dense_correspondence import CorrespondenceModel
 from posenet.models.losses import symmetric_coordinate_loss, symmetric_coordinate_targets
 from posenet.models.point_encoder import PointNetDense
@@ -98,8 +99,6 @@ class PointCorrespondence(CorrespondenceModel):
         self.network = PointNetDense(
             outputs, num_classes, tuple(local_widths), tuple(global_widths), tuple(head_widths)
         )
-        self.val_accuracy = PoseAccuracy()
-        self.test_accuracy = PoseAccuracy()
 
     def sample_points(self, batch: Mapping[str, Tensor]) -> PointCloudSample:
         """The point clouds of a batch of crops: random in training, drawn with ``eval_seed``
@@ -110,14 +109,12 @@ class PointCorrespondence(CorrespondenceModel):
                     f"batch: {type(self).__name__} needs the crops' {key!r} (set "
                     f"data.crop.labels: true), got keys {sorted(batch)}"
                 )
-        generator = None
-        if not self.training:
-            generator = torch.Generator().manual_seed(int(self.hparams.eval_seed))
         return crop_point_cloud(
             batch["points"],
             batch["mask"],
             self.hparams.num_points,
-            generator=generator,
+            # The same draw for every crop: a crop's estimate does not depend on its batch.
+            seed=None if self.training else int(self.hparams.eval_seed),
             min_points=self.hparams.min_points,
             radius_percentile=self.hparams.radius_percentile,
         )
@@ -131,9 +128,17 @@ class PointCorrespondence(CorrespondenceModel):
         sample = self.sample_points(batch)
         class_index = batch["class_index"]
         if self.training:
-            outputs = self.network(sample.points, class_index)
             index = sample.index
             has_output = torch.ones_like(index, dtype=torch.bool)
+            keep = sample.valid
+            if bool(keep.all()) or not bool(keep.any()):
+                outputs = self.network(sample.points, class_index)
+            else:
+                # Only the usable crops enter the network: the zeros of a flagged one would
+                # shift the BatchNorm statistics of the others.
+                kept = self.network(sample.points[keep], class_index[keep])
+                outputs = kept.new_zeros(b, kept.shape[1], kept.shape[2])
+                outputs = outputs.index_put((keep.nonzero()[:, 0],), kept)
         else:
             # Outputs at every valid pixel: the valid pixels first (a stable sort keeps their
             # order), as many columns as the crop with the most, so that the network does not

@@ -124,20 +124,17 @@ class PointNetDense(nn.Module):
         head_widths: Sequence[int] = (128, 64),
     ) -> None:
         super().__init__()
-        widths = [*local_widths, *global_widths, *head_widths]
-        if (
-            not local_widths
-            or not global_widths
-            or min(int(w) for w in widths) < 1
-            or num_classes < 1
-            or out_features < 1
+        for name, widths, empty_ok in (
+            ("local_widths", local_widths, False),
+            ("global_widths", global_widths, False),
+            ("head_widths", head_widths, True),
         ):
-            raise ValueError(
-                "local_widths, global_widths, head_widths, num_classes, out_features: expected "
-                "non-empty local and global widths, positive widths and sizes, got "
-                f"{list(local_widths)}, {list(global_widths)}, {list(head_widths)}, "
-                f"{num_classes} and {out_features}"
-            )
+            if (not widths and not empty_ok) or any(int(w) < 1 for w in widths):
+                allowed = "" if empty_ok else "a non-empty list of "
+                raise ValueError(f"{name}: expected {allowed}positive widths, got {list(widths)}")
+        for name, value in (("num_classes", num_classes), ("out_features", out_features)):
+            if value < 1:
+                raise ValueError(f"{name}: expected >= 1, got {value}")
         self.num_classes = int(num_classes)
         self.out_features = int(out_features)
         self.local, local = _shared_mlp(3 + self.num_classes, [int(w) for w in local_widths])

@@ -11,8 +11,10 @@ with ``centroid`` and ``radius`` (:class:`posenet.models.point_pose.PointPose`).
 
 Sampling: with at least ``num_points`` valid points, ``num_points`` distinct ones drawn
 uniformly; with fewer, all of them and the rest drawn again with replacement (every point is
-used at least once). The draw comes from ``generator`` when one is given (a fixed seed in
-evaluation: the same crops give the same samples) and from torch's global generator otherwise.
+used at least once). With a ``seed`` (evaluation), every crop's draw comes from the same random
+numbers, laid over its own pixels: a crop gives the same sample whatever the other crops of
+its batch and their order. Otherwise the crops draw independently, from ``generator`` or from
+torch's global generator.
 
 The centroid is the mean of all valid points and the radius the ``radius_percentile`` quantile
 (linear interpolation, as numpy's default) of their distances from it, both independent of the
@@ -103,6 +105,7 @@ def crop_point_cloud(
     min_points: int = 16,
     radius_percentile: float = 90.0,
     min_radius: float = 1e-4,
+    seed: int | None = None,
 ) -> PointCloudSample:
     """The object's point clouds of a batch of crops (see the module docstring).
 
@@ -110,11 +113,13 @@ def crop_point_cloud(
         points: camera-frame points of the depth, metres, (B, 3, L, L), 0 where missing.
         mask: the object's visible mask, bool or {0, 1}, (B, L, L).
         num_points: N, the points of every sample.
-        generator: the random draw's generator (a seeded one for deterministic evaluation);
-            None uses torch's global generator.
+        generator: the random draw's generator when there is no ``seed``; None uses torch's
+            global generator.
         min_points: samples with fewer valid points are flagged invalid.
         radius_percentile: percentile of the distances from the centroid taken as the radius.
         min_radius: samples with a smaller radius (metres) are flagged invalid.
+        seed: draw every crop from the same numbers of a generator seeded with it (the same
+            crop gives the same sample in any batch); ``generator`` is then not used.
 
     Returns:
         the samples: points (B, N, 3), centroid (B, 3), radius (B,), valid (B,), count (B,),
@@ -138,11 +143,18 @@ def crop_point_cloud(
 
     # Random keys put the valid points first, in a random order: the first N are a draw without
     # replacement, and a short sample repeats randomly chosen ones of its own.
-    device = generator.device if generator is not None else points.device
-    keys = torch.rand(cloud.shape[:2], generator=generator, device=device).to(points.device)
+    if seed is not None:
+        generator = torch.Generator().manual_seed(int(seed))
+        keys = torch.rand(cloud.shape[1], generator=generator).to(points.device)
+        repeat = torch.rand(num_points, generator=generator).to(points.device)
+        keys, repeat = keys.expand(cloud.shape[:2]), repeat.expand(batch, num_points)
+    else:
+        device = generator.device if generator is not None else points.device
+        keys = torch.rand(cloud.shape[:2], generator=generator, device=device).to(points.device)
+        repeat = torch.rand((batch, num_points), generator=generator, device=device)
+        repeat = repeat.to(points.device)
     order = torch.where(valid_point, keys, keys + 2.0).argsort(dim=1)
     slots = torch.arange(num_points, device=points.device).expand(batch, num_points)
-    repeat = torch.rand((batch, num_points), generator=generator, device=device).to(points.device)
     repeat = (repeat * count.clamp(min=1)[:, None]).long().clamp(max=cloud.shape[1] - 1)
     pick = torch.where(slots < count[:, None], slots, repeat)
     index = order.gather(1, pick)

@@ -26,7 +26,8 @@ losses leave it out. The recorded test error of such a crop (``test_errors.npz``
 largest rotation error.
 
 Sampling is random in training (torch's global generator, seeded by the run's seed) and fixed in
-evaluation (a generator seeded with ``eval_seed``), so a checkpoint gives the same predictions
+evaluation (seeded with ``eval_seed``, the same draw for every crop), so a checkpoint gives the
+same prediction for a crop whatever the batch it is in, and the same predictions
 for the same crops.
 """
 
@@ -135,12 +136,11 @@ class PointPose(pl.LightningModule):
                 )
         if seed is None and not self.training:
             seed = self.hparams.eval_seed
-        generator = None if seed is None else torch.Generator().manual_seed(int(seed))
         return crop_point_cloud(
             batch["points"],
             batch["mask"],
             self.hparams.num_points,
-            generator=generator,
+            seed=seed,
             min_points=self.hparams.min_points,
             radius_percentile=self.hparams.radius_percentile,
         )

@@ -45,7 +45,10 @@ def _batch(B: int = 4, seed: int = 0) -> dict[str, torch.Tensor]:
     t = torch.tensor([0.05, -0.02, 0.7]) + 0.05 * torch.randn(B, 3, generator=generator)
     points = coords @ R.transpose(1, 2) + t[:, None]
     extents = torch.tensor([0.1, 0.06, 0.03])
-    grid = lambda x: x.transpose(1, 2).reshape(B, 3, L, L)  # noqa: E731
+
+    def grid(x: torch.Tensor) -> torch.Tensor:
+        return x.transpose(1, 2).reshape(B, 3, L, L)
+
     return {
         "points": grid(points),
         "coords": grid(coords),
@@ -148,16 +151,44 @@ def test_learns_the_coordinates_of_a_fixed_batch_and_fits_its_poses(cls):
         torch.testing.assert_close(scale, batch["diagonal"], rtol=0.1, atol=0)
 
 
-def test_the_estimator_fits_a_point_model_like_an_image_model():
+def test_a_crop_gives_the_same_outputs_in_any_batch():
+    # Evaluation draws every crop's sample from the same numbers: reordering the batch, or
+    # evaluating a crop alone, reorders the outputs and changes nothing else.
+    model = _model(num_points=16).eval()
+    batch = _batch(3)
+    batch["mask"][1, :3] = False  # crops with different valid pixels
+    order = torch.tensor([2, 0, 1])
+    reordered = {key: value[order] for key, value in batch.items()}
+    alone = {key: value[1:2] for key, value in batch.items()}
+    with torch.no_grad():
+        prediction = model.predict(batch)[1]
+        torch.testing.assert_close(model.predict(reordered)[1], prediction[order])
+        torch.testing.assert_close(model.predict(alone)[1], prediction[1:2])
+
+
+def test_options_are_refused_by_name():
     assert model_kind(_model(PointNocs)) == "nocs" and model_kind(_model(PointCoords)) == "coords"
     assert PointNocs.crop_inputs == ("points", "mask")
     with pytest.raises(ValueError, match="num_points"):
         PointNocs(num_points=0)
     with pytest.raises(ValueError, match="coordinates"):
         PointNocs(coordinates="l2")
+    with pytest.raises(ValueError, match="global_widths"):
+        PointNetDense(3, num_classes=1, global_widths=())
 
 
-def test_trains_on_real_crops(fake_scenes):
+def test_a_batch_without_a_usable_crop_still_reaches_every_parameter():
+    # Every process of a DDP run must take part in the gradient reduction.
+    model = _model().train()
+    batch = _batch(2)
+    batch["mask"][:] = False
+    (loss,) = model._loss(batch)
+    loss.backward()
+    assert loss.item() == 0.0
+    assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
+
+
+def test_trains_on_real_crops_and_the_estimator_fits_them(fake_scenes):
     dataset = ObjectCropDataset(
         fake_scenes, crop_size=32, label_stride=2, classes="category", model_points=32
     )
@@ -165,8 +196,27 @@ def test_trains_on_real_crops(fake_scenes):
     model = _model(PointNocs, num_classes=6)
     losses = overfit_losses(model, batch, steps=40)
     assert min(losses[-5:]) < losses[0], (losses[0], losses[-5:])
-    estimator = PoseEstimator(model)
-    assert estimator.kind == "nocs"
+    # The estimator with the model's mask convention: given exact coordinates at the pixels
+    # the point model has outputs for, it recovers the true poses from the image's depth.
+    item = fake_scenes[0]
+    crops = collate_crops(dataset.scene_crops(item))
+    exact_model = _model(PointNocs, num_classes=6, coordinates="l1").eval()
+    predict = exact_model.predict
+
+    def exact(batch):
+        mask_logits, _ = predict(batch)
+        return mask_logits, exact_model.normalize(batch["coords"], batch).clamp(0.0, 1.0)
+
+    exact_model.predict = exact
+    estimates = PoseEstimator(exact_model).estimate(crops, depth=item["depth"])
+    R_gt, t_gt = exact_model.fit_target(crops)
+    assert len(estimates) == crops["R"].shape[0] and all(e.success for e in estimates)
+    # Near the truth, not at it: the estimator back-projects the image's depth at the label
+    # pixels' centres where the labels come from the crop's resampled points (a few degrees
+    # here); pixels off the object would give no pose near the truth at all.
+    for estimate, R_b, t_b in zip(estimates, R_gt, t_gt, strict=True):
+        assert float(geodesic_distance(torch.as_tensor(estimate.R).float(), R_b)) < 0.15
+        assert float((torch.as_tensor(estimate.t).float() - t_b).norm()) < 0.02
 
 
 def test_the_head_equals_pointnet_segmentation_on_concatenated_features():

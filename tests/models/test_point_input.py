@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from posenet.models.point_input import crop_point_cloud
+from posenet.models.point_input import crop_point_cloud, valid_crop_points
 
 
 def _crop(dtype: torch.dtype = torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
@@ -109,3 +109,37 @@ def test_bad_shapes_and_options_are_refused():
         crop_point_cloud(points, mask, num_points=0)
     with pytest.raises(ValueError, match="radius_percentile"):
         crop_point_cloud(points, mask, radius_percentile=0.0)
+
+
+def test_index_is_the_pixel_each_sampled_point_came_from():
+    points, mask = _crop()
+    sample = crop_point_cloud(points, mask, num_points=8, min_points=3, seed=0)
+    cloud = points.flatten(2).transpose(1, 2)[0]
+    # Five valid pixels, 8 samples: all five, three of them again, each at its own pixel.
+    assert set(sample.index[0].tolist()) == {0, 1, 5, 10, 15}
+    expected = (cloud[sample.index[0]] - sample.centroid[0]) / sample.radius[0]
+    torch.testing.assert_close(sample.points[0], expected)
+
+
+def test_valid_crop_points_are_on_the_mask_with_a_finite_positive_depth():
+    points, mask = _crop()
+    cloud, valid = valid_crop_points(points, mask)
+    assert valid[0].nonzero()[:, 0].tolist() == [0, 1, 5, 10, 15]
+    assert torch.all(cloud[0][~valid[0]] == 0) and torch.isfinite(cloud).all()
+    with pytest.raises(ValueError, match="mask"):
+        valid_crop_points(points, mask[:, :3])
+
+
+def test_a_seeded_draw_does_not_depend_on_the_other_crops():
+    points, mask = _crop()
+    other = torch.randn(1, 3, 4, 4).abs() + 1.0
+    both = crop_point_cloud(
+        torch.cat([other, points]),
+        torch.cat([torch.ones_like(mask), mask]),
+        6,
+        min_points=3,
+        seed=3,
+    )
+    alone = crop_point_cloud(points, mask, 6, min_points=3, seed=3)
+    torch.testing.assert_close(both.points[1], alone.points[0])
+    torch.testing.assert_close(both.index[1], alone.index[0])
