@@ -100,7 +100,8 @@ class PoseEstimator:
         box_size: NOCS box size from ``"percentile"`` or ``"legacy"`` (max) extents.
         box_percentile: the percentile of ``"percentile"``.
         mask_threshold: predicted mask probability above which a pixel is used; None takes the
-            model's own ``mask_threshold``.
+            model's own ``mask_threshold``; a point model, which reads the crop's mask, refuses
+            one.
         ransac_threshold: inlier threshold of RANSAC-Umeyama, a fraction of the diameter.
         ransac_iterations: most RANSAC hypotheses per object.
         min_inlier_ratio: RANSAC and PnP fits with fewer inliers fail.
@@ -180,6 +181,14 @@ class PoseEstimator:
         self.box_size = box_size
         self.box_percentile = float(box_percentile)
         hparams = getattr(model, "hparams", {})
+        # A point model's mask is the crop's, not a prediction: its logits are +-20, and a
+        # threshold would change nothing or, at 1, silently empty the mask.
+        self.predicts_mask = self.kind != "direct" and "mask_threshold" in hparams
+        if mask_threshold is not None and self.kind != "direct" and not self.predicts_mask:
+            raise ValueError(
+                f"mask_threshold: {type(model).__name__} predicts no mask (it reads the crop's "
+                f"visible mask); leave it null, got {mask_threshold}"
+            )
         self.mask_threshold = float(
             mask_threshold if mask_threshold is not None else hparams.get("mask_threshold", 0.5)
         )
@@ -239,7 +248,7 @@ class PoseEstimator:
             "refine": self.refine,
             "box_size": self.box_size,
             "box_percentile": self.box_percentile,
-            "mask_threshold": self.mask_threshold,
+            "mask_threshold": self.mask_threshold if self.predicts_mask else None,
             "ransac": dict(self.ransac),
             "pnp": dict(self.pnp),
             "icp": {

@@ -175,6 +175,10 @@ def test_options_are_refused_by_name():
         PointNocs(coordinates="l2")
     with pytest.raises(ValueError, match="global_widths"):
         PointNetDense(3, num_classes=1, global_widths=())
+    # Its mask is the crop's: a threshold on it is refused, and none is recorded.
+    with pytest.raises(ValueError, match="mask_threshold"):
+        PoseEstimator(_model(PointNocs), mask_threshold=0.9)
+    assert PoseEstimator(_model(PointNocs)).settings()["mask_threshold"] is None
 
 
 def test_a_batch_without_a_usable_crop_still_reaches_every_parameter():
