@@ -37,7 +37,12 @@ from torch import Tensor
 from posenet.models.dense_correspondence import CorrespondenceModel
 from posenet.models.losses import symmetric_coordinate_loss, symmetric_coordinate_targets
 from posenet.models.point_encoder import PointNetDense
-from posenet.models.point_input import PointCloudSample, crop_point_cloud, valid_crop_points
+from posenet.models.point_input import (
+    PointCloudSample,
+    check_sampling_options,
+    crop_point_cloud,
+    valid_crop_points,
+)
 
 __all__ = ["PointCorrespondence", "PointNocs", "PointCoords"]
 
@@ -88,12 +93,7 @@ class PointCorrespondence(CorrespondenceModel):
     ) -> None:
         super().__init__()
         self.check_options(num_classes, coordinates, bins, optimization)
-        if num_points < 1 or min_points < 1:
-            raise ValueError(
-                f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
-            )
-        if not 0.0 < radius_percentile <= 100.0:
-            raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
+        check_sampling_options(num_points, min_points, radius_percentile)
         self.save_hyperparameters()
         outputs = 3 * (bins if coordinates == "bins" else 1)
         self.network = PointNetDense(

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["PointCloudSample", "crop_point_cloud", "valid_crop_points"]
+__all__ = ["PointCloudSample", "check_sampling_options", "crop_point_cloud", "valid_crop_points"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,17 @@ class PointCloudSample:
     valid: Tensor
     count: Tensor
     index: Tensor
+
+
+def check_sampling_options(num_points: int, min_points: int, radius_percentile: float) -> None:
+    """Refuse sampling options :func:`crop_point_cloud` cannot use, naming the argument (models
+    call it at construction, before any data)."""
+    if num_points < 1 or min_points < 1:
+        raise ValueError(
+            f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
+        )
+    if not 0.0 < radius_percentile <= 100.0:
+        raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
 
 
 def valid_crop_points(points: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
@@ -126,12 +137,7 @@ def crop_point_cloud(
         index (B, N).
     """
     cloud, valid_point = valid_crop_points(points, mask)
-    if num_points < 1 or min_points < 1:
-        raise ValueError(
-            f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
-        )
-    if not 0.0 < radius_percentile <= 100.0:
-        raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
+    check_sampling_options(num_points, min_points, radius_percentile)
     batch = points.shape[0]
     count = valid_point.sum(dim=1)
     weights = valid_point.to(cloud.dtype)

@@ -49,7 +49,11 @@ from posenet.models.metric_logging import log_pose_accuracy
 from posenet.models.mlp import MLP
 from posenet.models.optimization import configure_optimization, optimization_options
 from posenet.models.point_encoder import PointNetEncoder
-from posenet.models.point_input import PointCloudSample, crop_point_cloud
+from posenet.models.point_input import (
+    PointCloudSample,
+    check_sampling_options,
+    crop_point_cloud,
+)
 from posenet.models.rotation_head import RotationHead
 
 __all__ = ["PointPose"]
@@ -103,12 +107,7 @@ class PointPose(pl.LightningModule):
             raise ValueError(
                 f"loss: unknown rotation loss {loss!r}; expected one of {list(ROTATION_LOSSES)}"
             )
-        if num_points < 1 or min_points < 1:
-            raise ValueError(
-                f"num_points, min_points: expected >= 1, got {num_points} and {min_points}"
-            )
-        if not 0.0 < radius_percentile <= 100.0:
-            raise ValueError(f"radius_percentile: expected in (0, 100], got {radius_percentile}")
+        check_sampling_options(num_points, min_points, radius_percentile)
         optimization_options(optimization)
         self.save_hyperparameters()
         self.encoder = PointNetEncoder(tuple(widths), num_classes)

@@ -25,20 +25,16 @@ def test_evaluation_crops_carry_the_mask_and_points_a_point_model_reads(fake_sce
     assert torch.all((depth - item["t"][2]).abs() < 0.2)
 
 
-@pytest.mark.slow
-def test_a_smoke_trained_point_model_evaluates_end_to_end(train_module, tmp_path):
+def _smoke_train_and_evaluate(train_module, tmp_path: Path, overrides: list[str]):
+    """Smoke-train with ``overrides`` (test step off), evaluate the checkpoint as eval.py does;
+    returns the metrics and the evaluation's output folder."""
     from hydra import compose, initialize_config_dir
 
     from posenet.evaluation import run
 
-    overrides = [
-        "experiment=rotation_points",
-        "debug=smoke",
-        # its own tiny data (rotation_pose's six objects), generated on first use
-        f"data.sources.synthetic.root={tmp_path / 'rotation_pose'}",
-        "test=false",
-    ]
-    result = train_module.train(compose_train_config(overrides, tmp_path / "train"))
+    result = train_module.train(
+        compose_train_config([*overrides, "debug=smoke", "test=false"], tmp_path / "train")
+    )
     out = tmp_path / "eval"
     fixed = [
         f"ckpt_path={result['checkpoint']}",
@@ -50,7 +46,17 @@ def test_a_smoke_trained_point_model_evaluates_end_to_end(train_module, tmp_path
     ]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("eval", overrides=fixed)
-    metrics = run.evaluate(cfg, verbose=False).metrics
+    return run.evaluate(cfg, verbose=False).metrics, out
+
+
+@pytest.mark.slow
+def test_a_smoke_trained_point_model_evaluates_end_to_end(train_module, tmp_path):
+    overrides = [
+        "experiment=rotation_points",
+        # its own tiny data (rotation_pose's six objects), generated on first use
+        f"data.sources.synthetic.root={tmp_path / 'rotation_pose'}",
+    ]
+    metrics, out = _smoke_train_and_evaluate(train_module, tmp_path, overrides)
     assert metrics["level"] == "instance" and metrics["settings"]["model"] == "direct"
     assert metrics["summary"]["targets"] > 0
     records = json.loads((out / "estimates.json").read_text())
@@ -67,29 +73,8 @@ def test_a_smoke_trained_point_model_evaluates_end_to_end(train_module, tmp_path
 def test_a_smoke_trained_point_correspondence_model_evaluates_end_to_end(
     train_module, tmp_path, experiment, level, kind
 ):
-    from hydra import compose, initialize_config_dir
-
-    from posenet.evaluation import run
-
-    overrides = [
-        f"experiment={experiment}",
-        "debug=smoke",
-        f"data.sources.synthetic.root={tmp_path / 'data'}",
-        "test=false",
-    ]
-    result = train_module.train(compose_train_config(overrides, tmp_path / "train"))
-    out = tmp_path / "eval"
-    fixed = [
-        f"ckpt_path={result['checkpoint']}",
-        f"paths.root_dir={REPO_ROOT}",
-        f"paths.output_dir={out}",
-        "progress=false",
-        "num_qualitative=0",
-        "torch_threads=1",
-    ]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("eval", overrides=fixed)
-    metrics = run.evaluate(cfg, verbose=False).metrics
+    overrides = [f"experiment={experiment}", f"data.sources.synthetic.root={tmp_path / 'data'}"]
+    metrics, out = _smoke_train_and_evaluate(train_module, tmp_path, overrides)
     assert metrics["level"] == level and metrics["settings"]["model"] == kind
     assert metrics["summary"]["targets"] > 0
     records = json.loads((out / "estimates.json").read_text())
