@@ -14,6 +14,9 @@ output_dir: data/${dataset.name}
 seed: 0
 # Rendering processes; 1 renders in the main process. Each worker holds one OffscreenRenderer.
 workers: 1
+# Render one shard only: "i/n" (0 <= i < n) is the i-th of n contiguous ranges of scene indices,
+# for generation across machines; python -m posenet.data.shards merges the shards' folders.
+shard: null
 # Show a progress bar with samples per second.
 progress: true
 # Folder of meshes for dataset=meshes (metres unless dataset.models.unit says otherwise).

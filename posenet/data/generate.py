@@ -5,6 +5,8 @@ Command line (Hydra, configs/generate.yaml)::
     python -m posenet.data.generate dataset=nocs num_scenes=1000 output_dir=data/nocs seed=0 \
         workers=2
     python -m posenet.data.generate dataset=meshes mesh_dir=/path/to/meshes output_dir=data/mine
+    python -m posenet.data.generate dataset=nocs num_scenes=20000 shard=0/4 ...  # one machine's
+        # quarter; posenet.data.shards merges the shards into the dataset one run would write
 
 Python::
 
@@ -19,6 +21,9 @@ Guarantees:
 - **Resumable**: a scene is written into a temporary directory and renamed when complete. A
   restart with the same config and seed removes unfinished temporary directories and renders
   only the scenes that are missing; a larger ``num_scenes`` extends the dataset.
+- **Sharded**: ``shard="i/n"`` renders only the ``i``-th of ``n`` contiguous ranges of scene
+  indices (:mod:`posenet.data.shards`), with the full dataset's ``dataset.json`` and models;
+  merging the shards gives the bytes of one run.
 - **Parallel**: ``workers > 1`` renders in processes of the ``spawn`` context, each with its
   own pyrender OffscreenRenderer. Unless the user set it, ``LP_NUM_THREADS`` (Mesa llvmpipe's
   rasteriser threads) is ``cpu_count // workers`` in each worker, or 0 (rasterise in the
@@ -52,6 +57,7 @@ from posenet.data.scene_format import (
     write_models,
     write_scene,
 )
+from posenet.data.shards import shard_range
 from posenet.data.synthesis import synthesize_sample
 from posenet.render.randomization import BackgroundImages
 
@@ -217,6 +223,7 @@ def generate_dataset(
     seed: int = 0,
     workers: int = 1,
     progress: bool = True,
+    shard: str | tuple[int, int] | None = None,
 ) -> Path:
     """Generate (or finish) a synthetic dataset in posenet's native format.
 
@@ -227,9 +234,11 @@ def generate_dataset(
         seed: dataset seed.
         workers: rendering processes; 1 renders in this process.
         progress: show a progress bar with samples per second.
+        shard: ``"i/n"`` or ``(i, n)``: render only the scenes of shard ``i`` of ``n``
+            (:func:`posenet.data.shards.shard_range`); None renders every scene.
 
     Returns:
-        the dataset root.
+        the dataset root (for a shard, a root that holds only its scenes).
 
     Raises:
         ValueError: bad arguments or config (naming them), or an ``output_dir`` holding a dataset
@@ -245,19 +254,22 @@ def generate_dataset(
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
+    scenes = shard_range(shard, int(num_scenes))
     dataset_config = DatasetConfig.from_mapping(config)
     root = Path(output_dir)
     root.mkdir(parents=True, exist_ok=True)
     _prepare(root, dataset_config, int(seed), int(num_scenes))
-    remove_partial_scenes(root)
+    # Only this run's range: shards sharing an output_dir must not delete each other's scenes
+    # in progress.
+    remove_partial_scenes(root, scenes)
     done = complete_scenes(root)
-    pending = [i for i in range(int(num_scenes)) if i not in done]
+    pending = [i for i in scenes if i not in done]
     for index in pending:
         # A scene folder that lost a file: write_scene keeps an existing folder, so it goes first.
         shutil.rmtree(scene_dir(root, index), ignore_errors=True)
     bar = tqdm(
-        total=int(num_scenes),
-        initial=int(num_scenes) - len(pending),
+        total=len(scenes),
+        initial=len(scenes) - len(pending),
         unit="sample",
         desc=f"generating {root.name}",
         disable=not progress,
@@ -289,7 +301,13 @@ def generate_dataset(
 def main(cfg: DictConfig) -> None:
     """Command line: generate the dataset that the composed config describes."""
     root = generate_dataset(
-        cfg.dataset, cfg.output_dir, cfg.num_scenes, cfg.seed, cfg.workers, cfg.progress
+        cfg.dataset,
+        cfg.output_dir,
+        cfg.num_scenes,
+        cfg.seed,
+        cfg.workers,
+        cfg.progress,
+        shard=cfg.get("shard"),
     )
     print(f"dataset: {root.resolve()}")
 

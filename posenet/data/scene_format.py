@@ -43,7 +43,7 @@ import os
 import shutil
 import zipfile
 import zlib
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -316,15 +316,32 @@ def complete_scenes(root: str | Path) -> set[int]:
     return {int(p.name) for p in scenes.iterdir() if p.name.isdigit() and is_complete_scene(p)}
 
 
-def remove_partial_scenes(root: str | Path) -> int:
-    """Delete temporary scene directories left by an interrupted run; returns how many."""
+def remove_partial_scenes(root: str | Path, indices: Iterable[int] | None = None) -> int:
+    """Delete temporary scene directories left by an interrupted run; returns how many.
+
+    Args:
+        root: dataset root.
+        indices: only the temporary directories of these scenes (a shard's); None: all.
+    """
     scenes = Path(root) / "scenes"
     if not scenes.is_dir():
         return 0
-    partial = [p for p in scenes.iterdir() if p.name.startswith(_TMP_PREFIX)]
+    wanted = None if indices is None else {int(i) for i in indices}
+    partial = [
+        p
+        for p in scenes.iterdir()
+        if p.name.startswith(_TMP_PREFIX)
+        and (wanted is None or _temporary_scene_index(p.name) in wanted)
+    ]
     for path in partial:
         shutil.rmtree(path, ignore_errors=True)
     return len(partial)
+
+
+def _temporary_scene_index(name: str) -> int | None:
+    # write_scene's temporary names: ".tmp-{index:06d}-{pid}".
+    index = name[len(_TMP_PREFIX) :].split("-", 1)[0]
+    return int(index) if index.isdigit() else None
 
 
 # ---------------------------------------------------------------------------------------- scenes

@@ -240,3 +240,53 @@ def test_the_renderer_side_does_not_import_torch(tmp_path, tiny_config):
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=120)
+
+
+def test_shards_merge_into_the_bytes_of_one_run(tmp_path, tiny_config):
+    from posenet.data.shards import main as merge_main
+    from posenet.data.shards import merge_shards, missing_scenes, parse_shard, shard_range
+
+    config = _small(tiny_config)
+    reference = generate_dataset(config, tmp_path / "one", num_scenes=5, seed=2, progress=False)
+    shards = [
+        generate_dataset(
+            config, tmp_path / f"shard{i}", num_scenes=5, seed=2, progress=False, shard=f"{i}/3"
+        )
+        for i in range(3)
+    ]
+    held = [sorted(p.name for p in (s / "scenes").iterdir()) for s in shards]
+    assert held == [["000000"], ["000001", "000002"], ["000003", "000004"]]
+    assert missing_scenes(shards[1]) == [0, 3, 4]
+    merged = tmp_path / "merged"
+    assert merge_main([str(merged), str(shards[0]), str(shards[2])]) == 1  # scenes 1, 2 missing
+    assert merge_main([str(merged), str(shards[1])]) == 0
+    assert _files(merged) == _files(reference)
+    # Merging into one of the shards works as well; shards of shared output_dir too.
+    merge_shards(shards[1:], shards[0])
+    assert _files(shards[0]) == _files(reference)
+    shared = tmp_path / "shared"
+    for i in (1, 0):
+        generate_dataset(config, shared, num_scenes=5, seed=2, progress=False, shard=(i, 2))
+    assert _files(shared) == _files(reference)
+    assert [list(shard_range(f"{i}/2", 5)) for i in range(2)] == [[0, 1], [2, 3, 4]]
+    for bad in ("2/2", "1", "a/b", "-1/2", (0, 0), "1/0"):
+        with pytest.raises(ValueError, match="shard: expected 'i/n'"):
+            parse_shard(bad)
+    other = generate_dataset(
+        config, tmp_path / "other", num_scenes=5, seed=3, progress=False, shard="0/3"
+    )
+    with pytest.raises(ValueError, match="shard of another dataset"):
+        merge_shards([shards[1], other], tmp_path / "m2")
+    with pytest.raises(ValueError, match="holds another dataset"):
+        merge_shards([other], merged)
+
+
+def test_a_shard_leaves_the_other_shards_scenes_in_progress_alone(tmp_path, tiny_config):
+    from posenet.data.scene_format import remove_partial_scenes
+
+    root = tmp_path / "ds"
+    (root / "scenes" / ".tmp-000003-99").mkdir(parents=True)
+    (root / "scenes" / ".tmp-000001-98").mkdir()
+    assert remove_partial_scenes(root, range(0, 2)) == 1
+    assert sorted(p.name for p in (root / "scenes").iterdir()) == [".tmp-000003-99"]
+    assert remove_partial_scenes(root) == 1
