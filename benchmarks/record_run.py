@@ -30,19 +30,36 @@ from posenet.atomic_io import write_atomic
 __all__ = ["EVALUATIONS_DIR", "build_record", "markdown_body"]
 
 EVALUATIONS_DIR = Path(__file__).resolve().parents[1] / "docs" / "results" / "evaluations"
-_KEPT = ("summary", "per_class", "per_object", "num_ground_truths", "timing", "level", "runs")
+_KEPT = (
+    "level",
+    "summary",
+    "per_class",
+    "per_object",
+    "num_ground_truths",
+    "timing",
+    "experiment",
+    "loss",
+    "test_samples",
+    "units",
+    "rows",
+)
 """The entries of a run's JSON file a record keeps (those present)."""
 
 
 def markdown_body(text: str) -> str:
     """A run's markdown report without its title and settings list: the lines from the first
-    that is neither a heading, a ``- key: value`` item nor blank."""
+    that is neither a heading, a ``- key: value`` item nor blank, up to an ablation summary's
+    list of run folders (``Runs read``; the record's ``source`` names the folder)."""
     lines = text.splitlines()
     start = next(
         (i for i, line in enumerate(lines) if line.strip() and not line.startswith(("#", "- "))),
         len(lines),
     )
-    return "\n".join(lines[start:]).strip()
+    end = next(
+        (i for i, line in enumerate(lines) if i > start and line.startswith("Runs read")),
+        len(lines),
+    )
+    return "\n".join(lines[start:end]).strip()
 
 
 def _run_files(run: Path) -> tuple[Path, Path]:

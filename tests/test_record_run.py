@@ -77,11 +77,21 @@ def test_an_evaluation_record_keeps_the_table_the_figures_and_how_they_were_made
 def test_an_ablation_summary_is_recorded_from_summary_files(tmp_path):
     run = tmp_path / "multirun"
     run.mkdir()
-    (run / "summary.md").write_text("| representation | mean |\n|---|---|\n| rot6d | 1.0 |\n")
-    (run / "summary.json").write_text(json.dumps({"runs": 3, "summary": {"rot6d": 1.0}}))
+    (run / "summary.md").write_text(
+        "# sanity\n\nLoss: chordal.\n\n| representation | mean |\n|---|---|\n| rot6d | 1.0 |\n\n"
+        "Runs read (1):\n\n- multirun/0 (rot6d, seed 0)\n"
+    )
+    rows = [{"representation": "rot6d", "mean": 1.0}]
+    (run / "summary.json").write_text(json.dumps({"rows": rows, "runs": ["multirun/0"]}))
     record = build_record(run, "sanity", "t", "c", commit="x")
-    assert record["table"].splitlines()[2] == "| rot6d | 1.0 |"
-    assert (record["runs"], record["summary"]) == (3, {"rot6d": 1.0})
+    assert record["table"].splitlines() == [
+        "Loss: chordal.",
+        "",
+        "| representation | mean |",
+        "|---|---|",
+        "| rot6d | 1.0 |",
+    ]
+    assert record["rows"] == rows and "runs" not in record
 
 
 def test_the_command_line_writes_the_record_and_refuses_bad_input(tmp_path, capsys):
