@@ -3,10 +3,11 @@
 The names below are imported on first use, so that ``python -m posenet.data.generate`` and its
 worker processes do not pay for importing torch:
 
-- :class:`SceneDataset` (posenet.data.dataset): native or BOP scenes as a torch Dataset;
+- :class:`SceneDataset` (posenet.data.dataset): native, NOCS (CAMERA, REAL275) or BOP scenes as a
+  torch Dataset;
 - :func:`generate_dataset` (posenet.data.generate): render a dataset from a config;
 - :func:`load_dataset_config` (posenet.data.generate): a configs/dataset/*.yaml as a dict;
-- :func:`export_bop` (posenet.data.bop_export), :func:`export_nocs` (posenet.data.nocs_format).
+- :func:`export_bop` (posenet.data.bop_export), :func:`export_nocs` (posenet.data.nocs_export).
 """
 
 from importlib import import_module
@@ -16,7 +17,7 @@ __all__ = ["SceneDataset", "export_bop", "export_nocs", "generate_dataset", "loa
 _HOMES = {
     "SceneDataset": "posenet.data.dataset",
     "export_bop": "posenet.data.bop_export",
-    "export_nocs": "posenet.data.nocs_format",
+    "export_nocs": "posenet.data.nocs_export",
     "generate_dataset": "posenet.data.generate",
     "load_dataset_config": "posenet.data.generate",
 }

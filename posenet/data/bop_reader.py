@@ -18,21 +18,12 @@ import numpy as np
 from posenet.assets.model import ObjectModel
 from posenet.data.labels import bounding_box, object_coordinates
 from posenet.data.nocs_coordinates import nocs_from_coords
-from posenet.data.scene_format import SceneFormatError, read_json, read_rgb
+from posenet.data.scene_format import SceneFormatError, read_image, read_json, read_rgb
 
 __all__ = ["MILLIMETRES", "BopScenes"]
 
 MILLIMETRES = 1000.0
 """Millimetres per metre: BOP files are in millimetres."""
-
-
-def _read_png(path: Path, flags: int) -> np.ndarray:
-    if not path.is_file():
-        raise SceneFormatError(f"{path}: file is missing")
-    image = cv2.imread(str(path), flags)
-    if image is None:
-        raise SceneFormatError(f"{path}: not a readable image")
-    return image
 
 
 class BopScenes:
@@ -58,8 +49,9 @@ class BopScenes:
                 scenes = sorted(p.parent for p in root.glob("*/*/scene_gt.json"))
         if not scenes:
             raise ValueError(
-                f"root: {str(root)!r} is neither a posenet dataset (no dataset.json) nor a BOP "
-                f"dataset (no scene_gt.json{' in split ' + repr(split) if split else ''})"
+                f"root: {str(root)!r} is neither a posenet dataset (no dataset.json), a NOCS "
+                "dataset (no image folders with *_color.png) nor a BOP dataset (no "
+                f"scene_gt.json{' in split ' + repr(split) if split else ''})"
             )
         self.root = root
         self.models_dir = next(
@@ -120,7 +112,7 @@ class BopScenes:
         rgb = read_rgb(rgb_path)
         H, W = rgb.shape[:2]
         depth_path = scene / "depth" / f"{im_id:06d}.png"
-        raw = _read_png(depth_path, cv2.IMREAD_UNCHANGED)
+        raw = read_image(depth_path, cv2.IMREAD_UNCHANGED)
         depth = (
             raw.astype(np.float32) * np.float32(camera.get("depth_scale", 1.0) / MILLIMETRES)
         ).astype(np.float32)
@@ -129,10 +121,10 @@ class BopScenes:
         models = self.models
         for gt_id, gt in enumerate(gts[str(im_id)]):
             name = f"{im_id:06d}_{gt_id:06d}.png"
-            visible = _read_png(scene / "mask_visib" / name, cv2.IMREAD_GRAYSCALE) > 0
+            visible = read_image(scene / "mask_visib" / name, cv2.IMREAD_GRAYSCALE) > 0
             full_path = scene / "mask" / name
             full = (
-                _read_png(full_path, cv2.IMREAD_GRAYSCALE) > 0 if full_path.is_file() else visible
+                read_image(full_path, cv2.IMREAD_GRAYSCALE) > 0 if full_path.is_file() else visible
             )
             mask[visible] = gt_id + 1
             amodal.append(full)

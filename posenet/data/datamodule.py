@@ -7,7 +7,10 @@ ratio, the splits it contributes, and optionally how to generate it::
       synthetic:
         root: data/nocs
         ratio: 1.0                  share of the training samples drawn from this source
-        splits: {train: train, val: val, test: test}   null skips a stage
+        splits: {train: train, val: val, test: test}   null skips a stage; a stage left out
+                                    reads its own split, except from NOCS datasets: CAMERA's
+                                    test stage reads val (CAMERA25), REAL's val stage nothing
+                                    (posenet.data.dataset.default_split)
         generate:                   optional: create the dataset when root is missing
           dataset: {...}            a configs/dataset/*.yaml config of the data engine
           num_scenes: 1000
@@ -225,14 +228,15 @@ class PoseDataModule(pl.LightningDataModule):
         if not sources:
             raise ValueError("sources: expected at least one dataset source, got none")
         self.sources = {str(name): dict(source) for name, source in sources.items()}
+        # The stages each source names a split for; the others follow default_split.
+        self._named_splits: dict[str, set[str]] = {}
         for name, source in self.sources.items():
             if "root" not in source:
                 raise ValueError(f"sources.{name}: missing key 'root'")
             source.setdefault("ratio", 1.0)
-            source["splits"] = {
-                **{stage: stage for stage in _STAGES},
-                **dict(source.get("splits") or {}),
-            }
+            named = dict(source.get("splits") or {})
+            self._named_splits[name] = set(named)
+            source["splits"] = {**{stage: stage for stage in _STAGES}, **named}
         self.crop = dict(crop or {})
         self.augmentation = ColorAugmentation(**augmentation) if augmentation is not None else None
         self.classes = classes
@@ -322,13 +326,32 @@ class PoseDataModule(pl.LightningDataModule):
             mapping["object_ids"] = object_ids
         return mapping
 
+    def _split(self, name: str, stage: str) -> str | None:
+        """The split that source ``name`` contributes to ``stage`` (None: none)."""
+        source = self.sources[name]
+        if stage in self._named_splits[name]:
+            return source["splits"][stage]
+        from posenet.data.dataset import default_split
+
+        split = default_split(source["root"], stage)
+        if split != stage:
+            log.info(
+                "sources.%s: the NOCS dataset at %s has no %s split; the %s stage reads %s",
+                name,
+                source["root"],
+                stage,
+                stage,
+                "nothing from it" if split is None else f"its {split} split",
+            )
+        return split
+
     def _crops(self, stage: str) -> list[ObjectCropDataset]:
         from posenet.data import SceneDataset
 
         datasets = []
         object_ids = self._object_ids()
-        for source in self.sources.values():
-            split = source["splits"].get(stage)
+        for name, source in self.sources.items():
+            split = self._split(name, stage)
             if split is None or (stage == "train" and float(source["ratio"]) == 0):
                 continue
             scenes = SceneDataset(source["root"], split=split)
@@ -384,8 +407,8 @@ class PoseDataModule(pl.LightningDataModule):
         sizes = [len(d) for d in datasets]
         ratios = [
             float(s["ratio"])
-            for s in self.sources.values()
-            if s["splits"].get("train") is not None and float(s["ratio"]) > 0
+            for name, s in self.sources.items()
+            if self._split(name, "train") is not None and float(s["ratio"]) > 0
         ]
         num_samples = int(self.epoch_size) if self.epoch_size else sum(sizes)
         seed = self.seed if self._restored is None else self._restored["seed"]

@@ -1,4 +1,5 @@
-"""``SceneDataset``: a torch Dataset over generated scenes (native format) or BOP scenes.
+"""``SceneDataset``: a torch Dataset over generated scenes (native format), NOCS CAMERA / REAL275
+scenes or BOP scenes.
 
 Items are dicts of numpy arrays and plain values::
 
@@ -13,10 +14,14 @@ Items are dicts of numpy arrays and plain values::
     objects      list of dicts: instance_id, category, obj_id, name, R (3, 3), t (3,), scale,
                  size (3,), center (3,), symmetry (a Symmetry), handle_visible, visib_fract,
                  bbox_visib, bbox_obj (x, y, w, h)
-    scene_id     int (BOP: the BOP scene id, with im_id alongside)
+    scene_id     int (BOP: the BOP scene id, NOCS: the image folder's number, with im_id alongside)
     split        "train" / "val" / "test"
     table_normal (3,) float64 upward normal of the support plane in the camera frame, or None
-                 (random layouts, BOP scenes)
+                 (random layouts, NOCS and BOP scenes)
+
+NOCS datasets (:mod:`posenet.data.nocs_reader`) keep their split names: CAMERA's train/val are
+"train"/"val", REAL's train/test "train"/"test". Their objects' frame is the NOCS box (``center``
+0) and ``amodal`` holds the visible masks.
 
 Convention:
     ``nocs = (coords - center) / scale + 0.5`` per instance, with ``center`` the object's
@@ -26,6 +31,7 @@ Convention:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +53,7 @@ from posenet.data.scene_format import (
 )
 from posenet.geometry.symmetry import Symmetry
 
-__all__ = ["SceneDataset"]
+__all__ = ["SceneDataset", "default_split"]
 
 
 def _check_split(split: str | None) -> str | None:
@@ -56,18 +62,48 @@ def _check_split(split: str | None) -> str | None:
     return split
 
 
-class SceneDataset(Dataset):
-    """Scenes of a dataset root, native (``dataset.json``) or BOP (``scene_gt.json`` files).
+def default_split(root: str | Path, stage: str) -> str | None:
+    """The split that a data module's stage reads from ``root`` when its source names none.
+
+    The stage's own name, except for NOCS datasets, which lack one of the three splits: CAMERA's
+    test stage reads its val split (CAMERA25, the split NOCS papers test on), and a stage whose
+    split a NOCS root does not hold (REAL's val) reads nothing (None).
 
     Args:
-        root: the dataset root. A native root holds ``dataset.json``; a BOP root holds scene
-            folders with ``scene_gt.json`` directly, in split folders (``train/``, ``val/``,
-            ``test/``), or is itself one scene folder.
+        root: a dataset root (it need not exist yet).
+        stage: ``"train"``, ``"val"`` or ``"test"``.
+
+    Example:
+        >>> default_split("data/nocs", "val")
+        'val'
+    """
+    from posenet.data.nocs_reader import find_nocs_layout
+
+    root = Path(root)
+    layout = None if (root / "dataset.json").is_file() else find_nocs_layout(root)
+    if layout is None or stage in layout.split_names:
+        return stage
+    if stage == "test" and layout.kind == "camera" and "val" in layout.split_names:
+        return "val"
+    return None
+
+
+class SceneDataset(Dataset):
+    """Scenes of a dataset root: native (``dataset.json``), NOCS (CAMERA or REAL275) or BOP
+    (``scene_gt.json`` files), detected in that order.
+
+    Args:
+        root: the dataset root. A native root holds ``dataset.json``; a NOCS root holds image
+            folders with ``{image:04d}_color.png`` files in split folders (CAMERA ``train/``,
+            ``val/``; REAL ``real_train/``, ``real_test/`` or ``train/``, ``test/``), or is one
+            split folder or one image folder (:mod:`posenet.data.nocs_reader`); a BOP root holds
+            scene folders with ``scene_gt.json`` directly, in split folders (``train/``,
+            ``val/``, ``test/``), or is itself one scene folder.
         split: ``None`` (all scenes) or ``"train"``, ``"val"``, ``"test"``.
 
     Attributes:
         root: the root.
-        layout: ``"native"`` or ``"bop"``.
+        layout: ``"native"``, ``"nocs"`` or ``"bop"``.
         split: the split asked for.
         scene_ids: native layout: the scene index of each item.
 
@@ -81,7 +117,7 @@ class SceneDataset(Dataset):
         self.split = _check_split(split)
         if not self.root.is_dir():
             raise ValueError(f"root: {str(self.root)!r} is not an existing directory")
-        self._models: dict[int, ObjectModel] | None = None
+        self._models: Mapping[int, ObjectModel] | None = None
         if (self.root / "dataset.json").is_file():
             self.layout = "native"
             info = read_dataset_info(self.root)
@@ -102,28 +138,36 @@ class SceneDataset(Dataset):
             self.scene_ids: list[int] = ids
         else:
             from posenet.data.bop_reader import BopScenes
+            from posenet.data.nocs_reader import NocsScenes, find_nocs_layout
 
-            self.layout = "bop"
-            self._bop = BopScenes(self.root, split)
-            self._items = list(range(len(self._bop)))
+            if find_nocs_layout(self.root) is not None:
+                self.layout = "nocs"
+                self._reader: BopScenes | NocsScenes = NocsScenes(self.root, split)
+            else:
+                self.layout = "bop"
+                self._reader = BopScenes(self.root, split)
+            self._items = list(range(len(self._reader)))
 
     def __len__(self) -> int:
         return len(self._items)
 
     @property
-    def models(self) -> dict[int, ObjectModel]:
-        """obj_id -> ObjectModel, loaded once from the dataset's models folder."""
+    def models(self) -> Mapping[int, ObjectModel]:
+        """obj_id -> ObjectModel, loaded once from the dataset's models folder (NOCS: each mesh
+        when first asked for)."""
         if self._models is None:
             self._models = (
-                read_models(self.root / "models") if self.layout == "native" else self._bop.models
+                read_models(self.root / "models")
+                if self.layout == "native"
+                else self._reader.models
             )
         return self._models
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         if not -len(self) <= index < len(self):
             raise IndexError(f"index: {index} out of range for {len(self)} scenes")
-        if self.layout == "bop":
-            return self._bop.item(self._items[index])
+        if self.layout != "native":
+            return self._reader.item(self._items[index])
         scene = self._items[index]
         directory = scene_dir(self.root, scene)
         meta = read_scene_meta(directory)

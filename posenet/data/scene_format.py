@@ -66,6 +66,7 @@ __all__ = [
     "is_complete_scene",
     "is_native_dataset",
     "read_dataset_info",
+    "read_image",
     "read_json",
     "read_models",
     "read_npz",
@@ -148,15 +149,21 @@ def read_npz(path: str | Path) -> dict[str, np.ndarray]:
         raise SceneFormatError(f"{path}: not a readable .npz file ({err})") from None
 
 
-def read_rgb(path: str | Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB image; raises :class:`SceneFormatError` naming a bad file."""
+def read_image(path: str | Path, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    """An image as ``cv2.imread(path, flags)`` reads it (BGR channel order); raises
+    :class:`SceneFormatError` naming a missing or unreadable file."""
     path = Path(path)
     if not path.is_file():
         raise SceneFormatError(f"{path}: file is missing")
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    image = cv2.imread(str(path), flags)
     if image is None:
         raise SceneFormatError(f"{path}: not a readable image")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
+
+
+def read_rgb(path: str | Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB image; raises :class:`SceneFormatError` naming a bad file."""
+    return cv2.cvtColor(read_image(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 def write_png(path: str | Path, image: np.ndarray, compression: int = 1) -> None:
