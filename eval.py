@@ -3,6 +3,7 @@
     python eval.py ckpt_path=outputs/coords/<run>/checkpoints/last.ckpt [refine=icp|none]
     python eval.py ckpt_path=... grasp=true                       # grasp success under the poses
     python eval.py ckpt_path=... fitting=pnp refine=none          # DenseCoords from RGB only
+    python eval.py ckpt_path=... detections=dets.json             # crops from BOP detections
     python eval.py predictions=results.csv data.root=data/instance  # BOP CSV, instance level
     python eval.py predictions=results.json data.root=data/nocs     # NOCS JSON, category level
     python eval.py predictions=results_real_test/                   # NOCS results pickles

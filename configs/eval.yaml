@@ -1,5 +1,6 @@
 # Evaluation entry point:
 #   python eval.py ckpt_path=outputs/<name>/<run>/checkpoints/last.ckpt [refine=icp|none] [grasp=true]
+#   python eval.py ckpt_path=... detections=<BOP detections .json>   (crops from a detector)
 #   python eval.py predictions=<results.csv|results.json> data.root=<dataset>
 #   python eval.py predictions=<results_*.pkl file or a folder of them>   (no data.root)
 # A checkpoint is evaluated with its run's own config.yaml (found next to the checkpoint or one
@@ -21,6 +22,12 @@ run_config: null
 # HS-Pose: a .pkl file or a folder of them), which carry their own ground truths, so data.*
 # is not read (posenet.metrics.nocs_pickles; loaded with a restricted unpickler).
 predictions: null
+# Checkpoint mode: crop around the detections of a BOP detections JSON (BOP's default
+# detections: scene_id, image_id, category_id, bbox [x, y, w, h] px, score, time, optional
+# segmentation as COCO RLE) instead of the ground-truth boxes (posenet.evaluation.detections).
+# category_id: the obj_id (instance level) or the NOCS class id (category level); a native
+# posenet scene is (scene_id, image_id 0). Point models need the segmentations. null: ground truth.
+detections: null
 data:
   # Dataset root (native posenet or BOP layout); null: the run's dataset (checkpoint mode).
   root: null
@@ -28,7 +35,8 @@ data:
   # Objects less visible than this are not evaluated (BOP's 0.1); visible ones that get no
   # estimate count as misses.
   min_visible_fraction: 0.1
-  # Smallest visible box that gets a crop, pixels; null: the run's data.crop.min_box_size.
+  # Smallest visible box (or detection box) that gets a crop, pixels; null: the run's
+  # data.crop.min_box_size. A smaller detection gives a failed estimate.
   min_box_size: null
   # Evaluate only the first N images of the split (null: all).
   limit: null

@@ -498,3 +498,137 @@ def test_eval_py_refuses_in_one_line_and_exits_non_zero(tmp_path):
     assert done.stderr.strip().splitlines()[-1].startswith("eval.py: ckpt_path: no checkpoint at")
     assert "Traceback" not in done.stderr
     assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------ external detections
+DETECTION_OPTIONS = ["refine=none", "estimator.ransac_iterations=16", "torch_threads=1"]
+
+
+def _target_detections(root: Path, jitter: float = 0.0, score: float = 1.0):
+    """One BOP detection per target of the test split (visible box, file order = object order),
+    the boxes moved and scaled by up to ``jitter`` of their size (seeded)."""
+    from posenet.data import SceneDataset
+
+    rng = np.random.default_rng(0)
+    scenes = SceneDataset(root, split="test")
+    records = []
+    for index in range(len(scenes)):
+        item = scenes[index]
+        for obj in item["objects"]:
+            if obj["visib_fract"] < 0.1:
+                continue
+            x, y, w, h = (float(v) for v in obj["bbox_visib"])
+            dx, dy, sw, sh = rng.uniform(-jitter, jitter, 4)
+            records.append(
+                {
+                    "scene_id": int(item["scene_id"]),
+                    "image_id": 0,
+                    "category_id": int(obj["obj_id"]),
+                    "bbox": [x + dx * w, y + dy * h, w * (1 + sw), h * (1 + sh)],
+                    "score": score,
+                    "time": 0.01,
+                }
+            )
+    return records, scenes
+
+
+def test_detections_of_the_ground_truth_boxes_reproduce_the_ground_truth_evaluation(
+    eval_module, smoke_checkpoint, datasets, tmp_path
+):
+    from posenet.data.bop_detections import write_bop_detections
+
+    records, _ = _target_detections(datasets["instance"])
+    other_image = dict(records[0], scene_id=999)  # not in the evaluated split: ignored
+    path = write_bop_detections(tmp_path / "gt_boxes.json", [*records, other_image])
+    ckpt = f"ckpt_path={smoke_checkpoint}"
+    truth = _evaluate(eval_module, tmp_path / "truth", [ckpt, *DETECTION_OPTIONS])
+    detected = _evaluate(
+        eval_module, tmp_path / "detected", [ckpt, f"detections={path}", *DETECTION_OPTIONS]
+    )
+    assert truth.metrics["summary"]["estimated"] > 0
+    assert detected.metrics["summary"] == truth.metrics["summary"]
+    assert detected.metrics["per_object"] == truth.metrics["per_object"]
+    assert truth.metrics["settings"]["crops"] == "ground-truth boxes"
+    settings = detected.metrics["settings"]
+    assert settings["crops"] == f"detections {path}"
+    assert (settings["detections_read"], settings["detections_used"]) == (
+        len(records) + 1,
+        len(records),
+    )
+    assert settings["detections_ignored"] == 1
+    assert "- crops: ground-truth boxes" in (tmp_path / "truth" / "metrics.md").read_text()
+    table = (tmp_path / "detected" / "metrics.md").read_text()
+    assert f"- crops: detections {path}" in table and "- detections_ignored: 1" in table
+    estimates = json.loads((tmp_path / "detected" / "estimates.json").read_text())
+    assert [r["detection_index"] for r in estimates] == list(range(len(records)))
+
+
+def test_jittered_detections_with_false_positives_and_a_missed_target(
+    eval_module, smoke_checkpoint, datasets, tmp_path
+):
+    from posenet.data.bop_detections import write_bop_detections
+
+    records, scenes = _target_detections(datasets["instance"], jitter=0.1, score=0.9)
+    missed = records.pop(0)  # its target gets no detection: a miss
+    false_positives = [
+        # Per image, a low-scored box on a corner claiming one of the image's objects: an extra
+        # estimate, which BOP does not evaluate (the true detection ranks first).
+        dict(record, bbox=[0.0, 0.0, 12.0, 12.0], score=0.5)
+        for record in {r["scene_id"]: r for r in records}.values()
+    ]
+    path = write_bop_detections(tmp_path / "jittered.json", [*records, *false_positives])
+    out = tmp_path / "out"
+    metrics = _evaluate(
+        eval_module,
+        out,
+        [f"ckpt_path={smoke_checkpoint}", f"detections={path}", *DETECTION_OPTIONS],
+    ).metrics
+    total = len(records) + 1
+    summary = metrics["summary"]
+    assert summary["targets"] == total and summary["estimated"] <= total - 1
+    name = scenes.models[missed["category_id"]].name
+    assert metrics["per_object"][name]["estimated"] == 0
+    assert metrics["per_object"][name]["add_s_0.1d"] == 0.0
+    used = len(records) + len(false_positives)
+    assert metrics["settings"]["detections_used"] == used
+    # Every detection is one estimate; every successful one is a row of the BOP CSV.
+    estimates = json.loads((out / "estimates.json").read_text())
+    assert len(estimates) == used and any(r["success"] for r in estimates)
+    rows = read_bop_results(out / "predictions.csv")
+    assert sorted(row.score for row in rows) == sorted(
+        r["score"] for r in estimates if r["success"]
+    )
+
+
+def test_bad_detections_are_refused_naming_the_option_file_and_record(
+    eval_module, smoke_checkpoint, datasets, tmp_path
+):
+    from posenet.data.bop_detections import write_bop_detections
+
+    records, _ = _target_detections(datasets["instance"])
+    with pytest.raises(ValueError, match="detections: no detections file at .*none.json"):
+        _evaluate(
+            eval_module,
+            tmp_path / "a",
+            [f"ckpt_path={smoke_checkpoint}", f"detections={tmp_path / 'none.json'}"],
+        )
+    path = write_bop_detections(tmp_path / "d.json", records)
+    csv = _ground_truth_csv(tmp_path / "gt.csv", _images(datasets["instance"]))
+    with pytest.raises(ValueError, match="detections: external detections are cropped for a"):
+        _evaluate(
+            eval_module,
+            tmp_path / "b",
+            [f"predictions={csv}", f"data.root={datasets['instance']}", f"detections={path}"],
+        )
+    unknown = write_bop_detections(
+        tmp_path / "unknown.json", [*records, dict(records[0], category_id=424242)]
+    )
+    with pytest.raises(
+        ValueError,
+        match=f"detections: .*unknown.json record {len(records)}: category_id 424242 is no obj_id",
+    ):
+        _evaluate(
+            eval_module,
+            tmp_path / "c",
+            [f"ckpt_path={smoke_checkpoint}", f"detections={unknown}", *DETECTION_OPTIONS],
+        )

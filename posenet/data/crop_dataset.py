@@ -36,6 +36,14 @@ Indexing with an int gives the unjittered, unaugmented crop (evaluation); with a
 seed)`` pair (what :class:`posenet.data.datamodule.MixtureSampler` yields) the crop is jittered
 and augmented from that seed, so a sample is the same whatever worker produces it.
 
+:meth:`ObjectCropDataset.detection_crops` crops a scene around a detector's boxes instead
+(:class:`posenet.data.bop_detections.Detection`), with the same options and no jitter: a crop
+then carries what the detection says (its box, its segmentation as the ``mask``, its class) and
+what its class implies (the model's box and symmetry at instance level), and no ground truth:
+``R`` and ``t`` are NaN and ``instance_id`` is -1. At category level the instance's box is
+unknown, so ``center``, ``extents``, ``diagonal`` and ``model_points`` are NaN and ``obj_id``
+is 0; ``detection_index`` is the detection's record index.
+
 Convention:
     A mug whose handle is not visible is symmetric about y for scoring (``symmetry_axis``), as
     the NOCS evaluation does, and for the dense losses (``symmetry_transforms``): its visible
@@ -57,18 +65,21 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset, default_collate
 
-from posenet.assets.categories import category_id
+from posenet.assets.categories import CATEGORIES, category_id
 from posenet.data.augmentation import ColorAugmentation
+from posenet.data.bop_detections import Detection
 from posenet.data.crops import CropBox, jitter_crop_box, object_crop_box, warp_crop
 from posenet.data.scene_format import read_scene_meta, scene_dir
 from posenet.geometry.camera import depth_to_point_map
 from posenet.geometry.symmetry import Symmetry
 
-__all__ = ["CLASS_KEYS", "ObjectCropDataset", "collate_crops"]
+__all__ = ["CLASS_KEYS", "DETECTION_IDS", "ObjectCropDataset", "collate_crops"]
 
 log = logging.getLogger(__name__)
 
 CLASS_KEYS = ("category", "object")
+DETECTION_IDS = ("object", "category")
+"""What a detection's ``category_id`` names: an obj_id, or a NOCS category id (1..6)."""
 _Y_AXIS = np.array([0.0, 1.0, 0.0])
 
 
@@ -271,6 +282,20 @@ class ObjectCropDataset(Dataset):
             max(4, int(np.ceil(side * density * self.label_size))),
         )
 
+    def _crop_points(
+        self, item: dict, K: np.ndarray, box: Any, label_size: int, cache: dict[str, np.ndarray]
+    ) -> np.ndarray | None:
+        """The crop of the scene's camera-point map, None when the crops carry no points; the
+        map is made once per scene (in ``cache``), when a crop first needs it."""
+        if not self.points:
+            return None
+        if "points" not in cache:
+            cache["points"] = np.asarray(
+                depth_to_point_map(np.asarray(item["depth"], dtype=np.float32), K),
+                dtype=np.float32,
+            )
+        return warp_crop(cache["points"], box, label_size, nearest=True)
+
     def _scene_regions(
         self, index: int, instance_id: int | None = None
     ) -> list[tuple[int, _Region]]:
@@ -282,7 +307,7 @@ class ObjectCropDataset(Dataset):
     ) -> list[tuple[int, _Region]]:
         K = np.asarray(item["K"], dtype=np.float64)
         mask_image = np.asarray(item["mask"])
-        points_image = None
+        scene_cache: dict[str, np.ndarray] = {}
         regions = []
         for obj in item["objects"]:
             if instance_id is not None and int(obj["instance_id"]) != instance_id:
@@ -292,14 +317,8 @@ class ObjectCropDataset(Dataset):
             bbox = tuple(float(v) for v in obj["bbox_visib"])
             nominal = object_crop_box(bbox, self.padding)
             box, rgb_size, label_size = self._region_sizes(nominal, bbox)
-            mask = coords = points = None
-            if self.points:
-                if points_image is None:
-                    points_image = np.asarray(
-                        depth_to_point_map(np.asarray(item["depth"], dtype=np.float32), K),
-                        dtype=np.float32,
-                    )
-                points = warp_crop(points_image, box, label_size, nearest=True)
+            mask = coords = None
+            points = self._crop_points(item, K, box, label_size, scene_cache)
             if self.labels:
                 visible = (mask_image == int(obj["instance_id"])).astype(np.uint8)
                 mask = warp_crop(visible, box, label_size, nearest=True)
@@ -385,6 +404,119 @@ class ObjectCropDataset(Dataset):
         """
         return [self._crop(region, index, None) for _, region in self._item_regions(item, index)]
 
+    def detection_crops(
+        self, item: dict, index: int, detections: Sequence[Detection], ids: str = "object"
+    ) -> list[dict[str, Tensor]]:
+        """Unjittered, unaugmented crops of one scene item around detections (module docstring).
+
+        The crop box is made from the detection's ``bbox`` as from a ground-truth visible box
+        (``padding``); ``min_box_size`` is not applied (the caller decides what a too small
+        detection becomes). With ``labels``, the crop's ``mask`` is the detection's segmentation;
+        ``coords`` are not given.
+
+        Args:
+            item: a scene item (the keys of a :class:`posenet.data.SceneDataset` item).
+            index: the scene's position in its dataset (its ``scene_id`` when the item has
+                none).
+            detections: the image's detections.
+            ids: what their ``category_id`` names (:data:`DETECTION_IDS`): ``"object"``, an
+                obj_id of ``scenes.models``; ``"category"``, a NOCS category id, which needs
+                ``classes="category"``.
+
+        Returns:
+            one crop per detection, in order.
+
+        Raises:
+            ValueError: an unknown ``ids``, a category id that the class mapping does not know,
+                a detection without a segmentation (or one of another size than the image)
+                when the crops carry the mask.
+        """
+        if ids not in DETECTION_IDS:
+            raise ValueError(f"ids: unknown kind {ids!r}; expected one of {list(DETECTION_IDS)}")
+        K = np.asarray(item["K"], dtype=np.float64)
+        image_size = tuple(np.asarray(item["rgb"]).shape[:2])
+        scene_id = int(item.get("scene_id", index))
+        scene_cache: dict[str, np.ndarray] = {}
+        crops = []
+        for detection in detections:
+            nominal = object_crop_box(detection.bbox, self.padding)
+            box, rgb_size, label_size = self._region_sizes(nominal, detection.bbox)
+            mask = None
+            points = self._crop_points(item, K, box, label_size, scene_cache)
+            if self.labels:
+                visible = detection.mask()
+                where = f"detection {detection.index}"
+                if visible is None:
+                    raise ValueError(
+                        f"{where}: has no segmentation; these crops carry the object's mask"
+                    )
+                if visible.shape != image_size:
+                    raise ValueError(
+                        f"{where}: segmentation size {list(visible.shape)} differs from the "
+                        f"image's {list(image_size)}"
+                    )
+                mask = warp_crop(visible.astype(np.uint8), box, label_size, nearest=True)
+            rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
+            target = self._detection_target(detection, ids, K, scene_id)
+            region = _Region(box, nominal, detection.bbox, rgb, mask, None, points, target)
+            crops.append(self._crop(region, index, None))
+        return crops
+
+    def _detection_target(
+        self, detection: Detection, ids: str, K: np.ndarray, scene_id: int
+    ) -> dict[str, Tensor]:
+        f32, nan = torch.float32, float("nan")
+        if ids == "category":
+            if self.classes != "category":
+                raise ValueError(
+                    "ids: detections of NOCS categories need classes='category', got "
+                    f"classes={self.classes!r}"
+                )
+            if detection.category_id not in CATEGORIES:
+                raise ValueError(
+                    f"detection {detection.index}: category_id {detection.category_id} is no "
+                    f"NOCS category id ({sorted(CATEGORIES)})"
+                )
+            class_index = detection.category_id - 1
+            obj_id, symmetry = 0, Symmetry.none()
+            center = extents = torch.full((3,), nan)
+            diagonal = torch.tensor(nan)
+            model_points = torch.full((self.model_points, 3), nan)
+        else:
+            obj_id = detection.category_id
+            model = self.models.get(obj_id)
+            if model is None:
+                raise ValueError(
+                    f"detection {detection.index}: category_id {obj_id} names no model of the "
+                    f"dataset; known obj_ids {sorted(self.models)}"
+                )
+            class_index = self._class_index({"obj_id": obj_id, "category": model.category})
+            symmetry = model.symmetry
+            center = torch.as_tensor(model.center, dtype=f32)
+            extents = torch.as_tensor(model.extents, dtype=f32)
+            diagonal = torch.tensor(float(model.diagonal), dtype=f32)
+            model_points = self._model_points(obj_id)
+        axis = symmetry.axis if symmetry.axis is not None else np.zeros(3)
+        return {
+            "R": torch.full((3, 3), nan),
+            "t": torch.full((3,), nan),
+            "K": torch.as_tensor(K, dtype=f32),
+            "class_index": torch.tensor(class_index, dtype=torch.int64),
+            "center": center.to(f32),
+            "extents": extents.to(f32),
+            "diagonal": diagonal.to(f32),
+            "symmetry_axis": torch.as_tensor(axis, dtype=f32),
+            "symmetry_rotations": torch.as_tensor(symmetry.rotation_candidates(), dtype=f32),
+            "symmetry_transforms": torch.as_tensor(
+                symmetry.transforms(self.symmetry_steps), dtype=f32
+            ),
+            "scene_id": torch.tensor(scene_id, dtype=torch.int64),
+            "instance_id": torch.tensor(-1, dtype=torch.int64),
+            "obj_id": torch.tensor(obj_id, dtype=torch.int64),
+            "detection_index": torch.tensor(detection.index, dtype=torch.int64),
+            "model_points": model_points,
+        }
+
     def _crop(self, region: _Region, index: int, seed: int | None) -> dict[str, Tensor]:
         box = region.nominal
         if seed is not None:
@@ -401,13 +533,16 @@ class ObjectCropDataset(Dataset):
         item["box_center"] = torch.tensor(box.center, dtype=torch.float32)
         item["box_size"] = torch.tensor(box.size, dtype=torch.float32)
         item["K_crop"] = torch.as_tensor(box.intrinsics(K, self.label_size), dtype=torch.float32)
-        item["model_points"] = self._model_points(int(region.target["obj_id"]))
-        if self.labels:
+        if "model_points" not in item:
+            item["model_points"] = self._model_points(int(region.target["obj_id"]))
+        # A detection's region has a mask (its segmentation) and no coordinates.
+        if region.mask is not None:
             mask = warp_crop(region.mask, box, self.label_size, nearest=True, source_box=region.box)
+            item["mask"] = torch.from_numpy(mask > 0)
+        if region.coords is not None:
             coords = warp_crop(
                 region.coords, box, self.label_size, nearest=True, source_box=region.box
             )
-            item["mask"] = torch.from_numpy(mask > 0)
             item["coords"] = torch.from_numpy(np.ascontiguousarray(coords)).permute(2, 0, 1)
         if self.points:
             points = warp_crop(

@@ -1,12 +1,21 @@
-"""From a trained model and a scene dataset to one claimed estimate per evaluated object.
+"""From a trained model and a scene dataset to one claimed estimate per evaluated object, or per
+detection.
 
 Per image, the crops of its evaluated objects (the targets: labelled objects at least
 ``min_visible_fraction`` visible) go through the network, the pose fitting and the optional ICP
-refinement (:class:`posenet.inference.PoseEstimator`). Crops are taken around the ground-truth
-visible boxes (posenet has no detector), so this measures pose estimation given a 2D detection,
-as the NOCS and BOP evaluations with given masks do. Crops are made as training made them
-(:meth:`posenet.data.crop_dataset.ObjectCropDataset.scene_crops`, the run's crop options, no
-jitter), with the class mapping the checkpoint records.
+refinement (:class:`posenet.inference.PoseEstimator`). By default crops are taken around the
+ground-truth visible boxes (posenet has no detector), so this measures pose estimation given a
+perfect 2D detection, as the NOCS and BOP evaluations with given masks do. Crops are made as
+training made them (:meth:`posenet.data.crop_dataset.ObjectCropDataset.scene_crops`, the run's
+crop options, no jitter), with the class mapping the checkpoint records.
+
+With external detections (:class:`posenet.evaluation.detections.EvaluationDetections`), the
+crops come from the image's detections instead
+(:meth:`~posenet.data.crop_dataset.ObjectCropDataset.detection_crops`, the same options, the
+detection's segmentation as the mask): every detection gives one estimate, which claims the
+detection's ``category_id`` and carries its score, whether or not it matches any target. A
+detection whose box is smaller than the crops' ``min_box_size`` gets no crop and a failed
+estimate, as a fit that fails.
 
 Timing: the first image is run twice and timed the second time, so that lazy initialisation
 (imports, allocator, kernels) is no image's cost; an image's time is the sum of its objects'
@@ -16,12 +25,14 @@ stage timings.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
+from posenet.data.bop_detections import Detection
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
+from posenet.evaluation.detections import EvaluationDetections
 from posenet.evaluation.scoring import EvaluationImage, evaluation_image
 from posenet.inference.estimate import STAGES, PoseEstimate
 from posenet.inference.estimator import PoseEstimator
@@ -39,11 +50,13 @@ class EstimatedImages:
 
     Attributes:
         images: the evaluated images with their targets.
-        estimates: one claimed estimate per target that had a crop
+        estimates: one claimed estimate per target that had a crop, or per detection
             (:meth:`~posenet.inference.PoseEstimate.claim`: image id, and obj_id or NOCS class
             id), failures included.
         records: one JSON-ready record per estimate (ids, success, failure reason, score,
-            pose, stage timings in milliseconds), as ``estimates.json`` holds them.
+            pose, stage timings in milliseconds), as ``estimates.json`` holds them; with
+            detections also the record's ``detection_index`` in its file (``instance_id`` is
+            then -1).
         rgb: image index -> RGB image, for the images asked for in ``keep_rgb``.
     """
 
@@ -77,8 +90,8 @@ def evaluation_crops(
         points: crops carry the camera points of the depth (models with depth input).
         mask: crops carry the object's visible mask and the camera points (models that read
             the object's points inside it, :class:`~posenet.models.point_pose.PointPose`).
-            The mask is the ground truth's, as the crop box is: the evaluation assumes a
-            perfect detection and segmentation for every model.
+            The mask is the ground truth's, as the crop box is (a perfect detection and
+            segmentation), or with detections the detection's segmentation.
     """
     # The run's crop options as they are; what the run did not set keeps the crop dataset's
     # defaults, as in training.
@@ -101,11 +114,19 @@ def evaluation_crops(
     )
 
 
-def _record(image: EvaluationImage, crop: Mapping[str, Any], result: PoseEstimate) -> dict:
+def _record(
+    image: EvaluationImage,
+    instance_id: int,
+    obj_id: int,
+    result: PoseEstimate,
+    detection: Detection | None = None,
+) -> dict:
+    extra = {} if detection is None else {"detection_index": detection.index}
     return {
         "image_id": image.image_id,
-        "instance_id": int(crop["instance_id"]),
-        "obj_id": int(crop["obj_id"]),
+        "instance_id": instance_id,
+        "obj_id": obj_id,
+        **extra,
         "success": result.success,
         "failure_reason": result.failure_reason,
         "score": result.score,
@@ -130,8 +151,10 @@ def estimate_images(
     seed: int = 0,
     keep_rgb: Sequence[int] = (),
     progress: bool = False,
+    detections: EvaluationDetections | None = None,
 ) -> EstimatedImages:
-    """Estimate every target of the first ``count`` scenes (module docstring).
+    """Estimate every target, or every detection, of the first ``count`` scenes (module
+    docstring).
 
     Args:
         estimator: the model with its fitting and refinement.
@@ -142,6 +165,12 @@ def estimate_images(
         seed: RANSAC's seed of image k is ``seed + k``.
         keep_rgb: image indices whose RGB is kept (qualitative figures).
         progress: show a progress bar.
+        detections: crop around these detections instead of the ground-truth boxes; their
+            ``category_id`` is the obj_id (instance level) or NOCS class id (category level).
+
+    Raises:
+        ValueError: naming the detections file, a detection that cannot be cropped as the
+            model needs (a segmentation of another size than its image).
     """
     from tqdm import tqdm
 
@@ -149,12 +178,48 @@ def estimate_images(
     keep = set(int(k) for k in keep_rgb)
     images, estimates, records, rgb = [], [], [], {}
     warm = False
+
+    def run(items: list[dict], item: dict, index: int) -> tuple[list[PoseEstimate], float]:
+        nonlocal warm
+        if not items:
+            return [], 0.0
+        batch = collate_crops(items)
+        if not warm:
+            estimator.estimate(batch, depth=item["depth"], seed=seed + index)
+            warm = True
+        results = estimator.estimate(batch, depth=item["depth"], seed=seed + index)
+        return results, sum(result.timings.total for result in results)
+
     for index in tqdm(range(count), desc="evaluating", unit="image", disable=not progress):
         item = scenes[index]
         image = evaluation_image(item, index, min_visible_fraction)
         images.append(image)
         if index in keep:
             rgb[index] = item["rgb"]
+        if detections is not None:
+            found = detections.for_image(item)
+            kept = [d for d in found if max(d.bbox[2], d.bbox[3]) >= crops.min_box_size]
+            try:
+                items = crops.detection_crops(
+                    item, index, kept, "category" if level == "category" else "object"
+                )
+            except ValueError as error:
+                raise ValueError(f"detections: {detections.path}: {error}") from None
+            results, seconds = run(items, item, index)
+            fitted = {id(d): result for d, result in zip(kept, results)}
+            for detection in found:
+                result = fitted.get(id(detection))
+                if result is None:
+                    result = PoseEstimate.failure(
+                        f"the detection's box ({detection.bbox[2]:g} x {detection.bbox[3]:g} "
+                        f"px) is smaller than min_box_size {crops.min_box_size:g}"
+                    )
+                # The detector's confidence ranks the estimate, as NOCS's pred_scores.
+                result = replace(result, score=detection.score)
+                estimates.append(result.claim(image.image_id, detection.category_id, seconds))
+                obj_id = detection.category_id if level == "instance" else 0
+                records.append(_record(image, -1, obj_id, result, detection))
+            continue
         # Category level claims the target's NOCS class, whatever class indices the model was
         # trained with; instance level its obj_id.
         targets = {
@@ -162,18 +227,13 @@ def estimate_images(
             for target in image.targets
         }
         items = [c for c in crops.scene_crops(item, index) if int(c["instance_id"]) in targets]
-        if not items:
-            continue
-        batch = collate_crops(items)
-        if not warm:
-            estimator.estimate(batch, depth=item["depth"], seed=seed + index)
-            warm = True
-        results = estimator.estimate(batch, depth=item["depth"], seed=seed + index)
-        seconds = sum(result.timings.total for result in results)
+        results, seconds = run(items, item, index)
         for crop_item, result in zip(items, results):
             key = targets[int(crop_item["instance_id"])]
             estimates.append(result.claim(image.image_id, key, seconds))
-            records.append(_record(image, crop_item, result))
+            records.append(
+                _record(image, int(crop_item["instance_id"]), int(crop_item["obj_id"]), result)
+            )
     return EstimatedImages(images, estimates, records, rgb)
 
 

@@ -5,16 +5,21 @@ checks every option before any work, then
 
 - checkpoint mode (``ckpt_path``): loads the model with its run configuration and class mapping
   (:func:`posenet.models.checkpointing.load_checkpoint`), estimates every target of the test
-  split of the run's dataset (:mod:`posenet.evaluation.pipeline`), and writes the estimates as a
-  results file (``predictions.csv`` in BOP's format, or ``predictions.json`` in the NOCS results
-  format) plus ``estimates.json`` (every estimate's success, failure reason and stage timings);
+  split of the run's dataset (:mod:`posenet.evaluation.pipeline`), cropped around the
+  ground-truth boxes or, with ``detections=<file>``, every detection of a BOP detections file
+  (:mod:`posenet.evaluation.detections`), and writes the estimates as a results file
+  (``predictions.csv`` in BOP's format, or ``predictions.json`` in the NOCS results format) plus
+  ``estimates.json`` (every estimate's success, failure reason and stage timings);
 - predictions mode (``predictions``): reads a results file against a dataset
   (:mod:`posenet.evaluation.results_files`), or the published NOCS results pickles (a ``.pkl``
   file or a folder of them), which carry their own ground truths (no ``data.root``);
 
 and scores the estimates (:mod:`posenet.evaluation.scoring`; with ``grasp=true`` also
 :mod:`posenet.evaluation.grasp_scoring`) into the evaluation's directory
-(:mod:`posenet.evaluation.report`: metrics.json, metrics.md, plots, qualitative images).
+(:mod:`posenet.evaluation.report`: metrics.json, metrics.md, plots, qualitative images). The
+``crops`` setting of every report says where the crops came from: ``ground-truth boxes``,
+``detections <path>`` (with the counts of records read, used and ignored), or, for a scored
+results file, that posenet made none.
 
 :func:`evaluate_checkpoint` and :func:`score_results_file` do the same from Python, with the
 options of configs/eval.yaml as Hydra overrides.
@@ -34,6 +39,7 @@ from typing import Any
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from posenet.evaluation.detections import GROUND_TRUTH_CROPS, EvaluationDetections, load_detections
 from posenet.evaluation.pipeline import LEVELS, estimate_images, evaluation_crops, timing_summary
 from posenet.evaluation.results_files import (
     carries_ground_truths,
@@ -102,8 +108,8 @@ def check_options(cfg: DictConfig) -> None:
     """Refuse a bad option of configs/eval.yaml before any work (each message names it).
 
     Raises:
-        ValueError: both or neither of ``ckpt_path`` and ``predictions``, a missing file, or an
-            option outside its range.
+        ValueError: both or neither of ``ckpt_path`` and ``predictions``, ``detections`` without
+            a checkpoint, a missing file, or an option outside its range.
     """
     from posenet.inference.estimator import FITTINGS, REFINEMENTS
     from posenet.metrics.bop import BOP_POINT_SOURCES
@@ -115,6 +121,14 @@ def check_options(cfg: DictConfig) -> None:
         )
     if cfg.ckpt_path and not Path(str(cfg.ckpt_path)).is_file():
         raise ValueError(f"ckpt_path: no checkpoint at {cfg.ckpt_path}")
+    if cfg.get("detections"):
+        if not cfg.ckpt_path:
+            raise ValueError(
+                "detections: external detections are cropped for a model (ckpt_path=<ckpt>); "
+                "a predictions file is scored as it is"
+            )
+        if not Path(str(cfg.detections)).is_file():
+            raise ValueError(f"detections: no detections file at {cfg.detections}")
     if cfg.predictions:
         predictions = Path(str(cfg.predictions))
         if not predictions.is_file() and not predictions.is_dir():
@@ -245,6 +259,7 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
         else Path(str(_run_source(loaded.run, split)["root"]))
     )
     scenes, count = _scenes(root, split, cfg.data.limit)
+    detections = _detections(cfg, loaded, scenes.models)
     estimator = _estimator(cfg, loaded.model, scenes.models)
     crops = evaluation_crops(
         scenes,
@@ -267,6 +282,7 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
         seed=int(cfg.seed),
         keep_rgb=qualitative_image_indices(int(cfg.num_qualitative), count),
         progress=bool(cfg.progress),
+        detections=detections,
     )
     level = LEVELS[estimator.kind]
     settings.update(
@@ -275,6 +291,7 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
         dataset=str(root),
         checkpoint_step=loaded.global_step,
     )
+    settings.update({"crops": GROUND_TRUTH_CROPS} if detections is None else detections.settings())
     settings["predictions_file"] = str(
         write_results(out, level, estimated.images, estimated.estimates)
     )
@@ -292,9 +309,31 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
     )
 
 
+def _detections(cfg: DictConfig, loaded, models: Mapping[int, Any]) -> EvaluationDetections | None:
+    """The checked detections of ``detections=<file>``, or None for ground-truth crops."""
+    from posenet.inference import model_kind
+
+    if not cfg.get("detections"):
+        return None
+    model = loaded.model
+    reads_mask = "mask" in getattr(model, "crop_inputs", ())
+    num_classes = getattr(model.hparams, "num_classes", None)
+    return load_detections(
+        Path(str(cfg.detections)),
+        level=LEVELS[model_kind(model)],
+        classes=loaded.classes,
+        object_ids=loaded.object_ids,
+        models=models,
+        num_classes=None if num_classes is None else int(num_classes),
+        needs_mask=type(model).__name__ if reads_mask else None,
+    )
+
+
 def _from_file(cfg: DictConfig, settings: dict[str, Any]) -> _Estimated:
     from posenet.evaluation.report import qualitative_image_indices
 
+    # posenet made no crops: the results file's method did, from whatever it detected.
+    settings["crops"] = "none by posenet (a results file is scored)"
     path = Path(str(cfg.predictions))
     if carries_ground_truths(path):
         # The pickles hold the ground truths: no dataset, no images to draw, no timings.
