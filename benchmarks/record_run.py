@@ -37,6 +37,7 @@ _KEPT = (
     "per_object",
     "num_ground_truths",
     "timing",
+    "grasp",
     "experiment",
     "loss",
     "test_samples",
