@@ -504,10 +504,14 @@ def test_eval_py_refuses_in_one_line_and_exits_non_zero(tmp_path):
 DETECTION_OPTIONS = ["refine=none", "estimator.ransac_iterations=16", "torch_threads=1"]
 
 
-def _target_detections(root: Path, jitter: float = 0.0, score: float = 1.0):
+def _target_detections(root: Path, jitter: float = 0.0, score: float = 1.0, as_bop: bool = False):
     """One BOP detection per target of the test split (visible box, file order = object order),
-    the boxes moved and scaled by up to ``jitter`` of their size (seeded)."""
+    the boxes moved and scaled by up to ``jitter`` of their size (seeded). ``as_bop``: as BOP
+    defines a detection instead, an amodal box and the visible mask as a compressed RLE; the box
+    is the object's full box grown by 20% on every side, as for an occluded object (the test
+    split's objects are rarely occluded), so that only the mask tells the visible part."""
     from posenet.data import SceneDataset
+    from posenet.data.coco_rle import mask_to_rle
 
     rng = np.random.default_rng(0)
     scenes = SceneDataset(root, split="test")
@@ -517,18 +521,22 @@ def _target_detections(root: Path, jitter: float = 0.0, score: float = 1.0):
         for obj in item["objects"]:
             if obj["visib_fract"] < 0.1:
                 continue
-            x, y, w, h = (float(v) for v in obj["bbox_visib"])
+            x, y, w, h = (float(v) for v in obj["bbox_obj" if as_bop else "bbox_visib"])
+            if as_bop:
+                x, y, w, h = x - 0.2 * w, y - 0.2 * h, 1.4 * w, 1.4 * h
             dx, dy, sw, sh = rng.uniform(-jitter, jitter, 4)
-            records.append(
-                {
-                    "scene_id": int(item["scene_id"]),
-                    "image_id": 0,
-                    "category_id": int(obj["obj_id"]),
-                    "bbox": [x + dx * w, y + dy * h, w * (1 + sw), h * (1 + sh)],
-                    "score": score,
-                    "time": 0.01,
-                }
-            )
+            record = {
+                "scene_id": int(item["scene_id"]),
+                "image_id": 0,
+                "category_id": int(obj["obj_id"]),
+                "bbox": [x + dx * w, y + dy * h, w * (1 + sw), h * (1 + sh)],
+                "score": score,
+                "time": 0.01,
+            }
+            if as_bop:
+                visible = np.asarray(item["mask"]) == int(obj["instance_id"])
+                record["segmentation"] = mask_to_rle(visible, compressed=True)
+            records.append(record)
     return records, scenes
 
 
@@ -537,7 +545,9 @@ def test_detections_of_the_ground_truth_boxes_reproduce_the_ground_truth_evaluat
 ):
     from posenet.data.bop_detections import write_bop_detections
 
-    records, _ = _target_detections(datasets["instance"])
+    # As BOP gives them: amodal boxes with visible masks; the crops are made around the masks'
+    # boxes, which are the ground truth's visible boxes.
+    records, _ = _target_detections(datasets["instance"], as_bop=True)
     other_image = dict(records[0], scene_id=999)  # not in the evaluated split: ignored
     path = write_bop_detections(tmp_path / "gt_boxes.json", [*records, other_image])
     ckpt = f"ckpt_path={smoke_checkpoint}"

@@ -37,6 +37,7 @@ import numpy as np
 
 from posenet.atomic_io import write_atomic
 from posenet.data.coco_rle import mask_to_rle, rle_counts, rle_to_mask
+from posenet.data.labels import bounding_box
 
 __all__ = ["Detection", "read_bop_detections", "write_bop_detections"]
 
@@ -85,6 +86,23 @@ class Detection:
         if self.segmentation is None:
             return None
         return rle_to_mask(self.segmentation, "segmentation")
+
+    def visible_box(self, mask: np.ndarray | None = None) -> tuple[float, float, float, float]:
+        """``(x, y, w, h)`` of the object's visible part: the tight box of the segmentation
+        when there is a non-empty one, else ``bbox``.
+
+        BOP's ``bbox`` is the amodal box (the whole object, occluded parts included) while
+        posenet's crops are made around visible boxes, as in training; the segmentation is
+        the modal (visible) mask, so its box is the one to crop around.
+
+        Args:
+            mask: the decoded segmentation, when the caller has it (else decoded here).
+        """
+        if mask is None:
+            mask = self.mask()
+        if mask is None or not mask.any():
+            return self.bbox
+        return tuple(float(v) for v in bounding_box(mask))
 
     def to_json(self) -> dict[str, Any]:
         """The record as the file holds it."""

@@ -409,10 +409,12 @@ class ObjectCropDataset(Dataset):
     ) -> list[dict[str, Tensor]]:
         """Unjittered, unaugmented crops of one scene item around detections (module docstring).
 
-        The crop box is made from the detection's ``bbox`` as from a ground-truth visible box
-        (``padding``); ``min_box_size`` is not applied (the caller decides what a too small
-        detection becomes). With ``labels``, the crop's ``mask`` is the detection's segmentation;
-        ``coords`` are not given.
+        The crop box is made from the detection's visible box
+        (:meth:`~posenet.data.bop_detections.Detection.visible_box`: the tight box of its
+        segmentation, else its ``bbox``, which BOP defines as the amodal box) as from a
+        ground-truth visible box (``padding``); ``min_box_size`` is not applied (the caller
+        decides what a too small detection becomes). With ``labels``, the crop's ``mask`` is the
+        detection's segmentation; ``coords`` are not given.
 
         Args:
             item: a scene item (the keys of a :class:`posenet.data.SceneDataset` item).
@@ -439,26 +441,27 @@ class ObjectCropDataset(Dataset):
         scene_cache: dict[str, np.ndarray] = {}
         crops = []
         for detection in detections:
-            nominal = object_crop_box(detection.bbox, self.padding)
-            box, rgb_size, label_size = self._region_sizes(nominal, detection.bbox)
+            visible = detection.mask()
+            where = f"detection {detection.index}"
+            if visible is not None and visible.shape != image_size:
+                raise ValueError(
+                    f"{where}: segmentation size {list(visible.shape)} differs from the "
+                    f"image's {list(image_size)}"
+                )
+            bbox = detection.visible_box(visible)
+            nominal = object_crop_box(bbox, self.padding)
+            box, rgb_size, label_size = self._region_sizes(nominal, bbox)
             mask = None
             points = self._crop_points(item, K, box, label_size, scene_cache)
             if self.labels:
-                visible = detection.mask()
-                where = f"detection {detection.index}"
                 if visible is None:
                     raise ValueError(
                         f"{where}: has no segmentation; these crops carry the object's mask"
                     )
-                if visible.shape != image_size:
-                    raise ValueError(
-                        f"{where}: segmentation size {list(visible.shape)} differs from the "
-                        f"image's {list(image_size)}"
-                    )
                 mask = warp_crop(visible.astype(np.uint8), box, label_size, nearest=True)
             rgb = warp_crop(np.asarray(item["rgb"], dtype=np.uint8), box, rgb_size, nearest=False)
             target = self._detection_target(detection, ids, K, scene_id)
-            region = _Region(box, nominal, detection.bbox, rgb, mask, None, points, target)
+            region = _Region(box, nominal, bbox, rgb, mask, None, points, target)
             crops.append(self._crop(region, index, None))
         return crops
 

@@ -472,7 +472,9 @@ class NocsScenes:
                     continue
                 if is_real:
                     for path in sorted(subset.glob("*.obj")):
-                        prefix = path.stem.split("_")[0]
+                        # REAL's names start with the category, sometimes with a number
+                        # glued on: "bottle_red_stanford_norm", "bottle3_scene5_norm".
+                        prefix = re.match(r"[a-z]*", path.stem).group()
                         category = prefix if prefix in SYNSETS else None
                         files.setdefault(path.stem, (path, category))
                     continue

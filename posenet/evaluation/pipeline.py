@@ -11,11 +11,12 @@ crop options, no jitter), with the class mapping the checkpoint records.
 
 With external detections (:class:`posenet.evaluation.detections.EvaluationDetections`), the
 crops come from the image's detections instead
-(:meth:`~posenet.data.crop_dataset.ObjectCropDataset.detection_crops`, the same options, the
-detection's segmentation as the mask): every detection gives one estimate, which claims the
-detection's ``category_id`` and carries its score, whether or not it matches any target. A
-detection whose box is smaller than the crops' ``min_box_size`` gets no crop and a failed
-estimate, as a fit that fails.
+(:meth:`~posenet.data.crop_dataset.ObjectCropDataset.detection_crops`, the same options): around
+the tight box of a detection's segmentation when it has one, since BOP's ``bbox`` is the amodal
+box and posenet's crops are made around visible boxes, with the segmentation as the mask. Every
+detection gives one estimate, which claims the detection's ``category_id`` and carries its
+score, whether or not it matches any target. A detection whose visible box is smaller than the
+crops' ``min_box_size`` gets no crop and a failed estimate, as a fit that fails.
 
 Timing: the first image is run twice and timed the second time, so that lazy initialisation
 (imports, allocator, kernels) is no image's cost; an image's time is the sum of its objects'
@@ -198,7 +199,7 @@ def estimate_images(
             rgb[index] = item["rgb"]
         if detections is not None:
             found = detections.for_image(item)
-            kept = [d for d in found if max(d.bbox[2], d.bbox[3]) >= crops.min_box_size]
+            kept = [d for d in found if max(d.visible_box()[2:]) >= crops.min_box_size]
             try:
                 items = crops.detection_crops(
                     item, index, kept, "category" if level == "category" else "object"
@@ -211,8 +212,8 @@ def estimate_images(
                 result = fitted.get(id(detection))
                 if result is None:
                     result = PoseEstimate.failure(
-                        f"the detection's box ({detection.bbox[2]:g} x {detection.bbox[3]:g} "
-                        f"px) is smaller than min_box_size {crops.min_box_size:g}"
+                        "the detection's visible box ({:g} x {:g} px) is smaller than "
+                        "min_box_size {:g}".format(*detection.visible_box()[2:], crops.min_box_size)
                     )
                 # The detector's confidence ranks the estimate, as NOCS's pred_scores.
                 result = replace(result, score=detection.score)

@@ -202,6 +202,21 @@ def _scenes(root: str | Path, split: str, limit: int | None):
     return scenes, count
 
 
+def _read_split(root: Path, split: str, named: str | None, settings: dict[str, Any]) -> str:
+    """The dataset split that evaluating ``split`` reads, as training's stage of that name did:
+    the one the run's source names, else the dataset's own
+    (:func:`posenet.data.dataset.default_split`: a NOCS CAMERA root has no test split, its test
+    stage reads CAMERA25, the val folder); recorded in ``settings`` when it is another."""
+    from posenet.data.dataset import default_split
+
+    read = named if named is not None else default_split(root, split)
+    if read is None:
+        raise ValueError(f"data.split: the dataset {root} has no split for {split!r}")
+    if read != split:
+        settings["split_read"] = read
+    return read
+
+
 def _run_source(run: DictConfig, split: str) -> Mapping[str, Any]:
     sources = OmegaConf.select(run, "data.sources") or {}
     for source in sources.values():
@@ -253,12 +268,14 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
             "PointCoords checkpoints)"
         )
     split = settings["split"]
-    root = (
-        Path(str(cfg.data.root))
-        if cfg.data.root
-        else Path(str(_run_source(loaded.run, split)["root"]))
-    )
-    scenes, count = _scenes(root, split, cfg.data.limit)
+    named = None
+    if cfg.data.root:
+        root = Path(str(cfg.data.root))
+    else:
+        source = _run_source(loaded.run, split)
+        root = Path(str(source["root"]))
+        named = (source.get("splits") or {}).get(split)
+    scenes, count = _scenes(root, _read_split(root, split, named, settings), cfg.data.limit)
     detections = _detections(cfg, loaded, scenes.models)
     estimator = _estimator(cfg, loaded.model, scenes.models)
     crops = evaluation_crops(
@@ -342,7 +359,7 @@ def _from_file(cfg: DictConfig, settings: dict[str, Any]) -> _Estimated:
             "category", path, None, images, estimates, {}, f"predictions {path}", None
         )
     root = Path(str(cfg.data.root))
-    split = settings["split"]
+    split = _read_split(root, settings["split"], None, settings)
     scenes, count = _scenes(root, split, cfg.data.limit)
     keep = set(qualitative_image_indices(int(cfg.num_qualitative), count))
     images, rgb = [], {}

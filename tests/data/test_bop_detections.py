@@ -196,3 +196,15 @@ def test_detection_crops_refuse_what_they_cannot_crop(fake_scenes):
     category = _crops(fake_scenes, classes="category", labels=False)
     with pytest.raises(ValueError, match="category_id 7 is no NOCS category id"):
         category.detection_crops(item, 0, [Detection(6, 0, 0, 7, detection.bbox, 0.5)], "category")
+
+
+def test_the_visible_box_is_the_segmentations_box_not_the_amodal_bbox():
+    mask = np.zeros((6, 8), dtype=bool)
+    mask[2:4, 3:7] = True  # rows 2-3, columns 3-6
+    amodal = (1.0, 1.0, 7.0, 5.0)  # BOP's bbox: the whole object, occluded parts included
+    detection = Detection(0, 1, 0, 2, amodal, 0.9, segmentation=mask_to_rle(mask, True))
+    assert detection.visible_box() == (3.0, 2.0, 4.0, 2.0)
+    assert detection.visible_box(mask) == (3.0, 2.0, 4.0, 2.0)
+    assert Detection(1, 1, 0, 2, amodal, 0.9).visible_box() == amodal
+    empty = Detection(2, 1, 0, 2, amodal, 0.9, segmentation=mask_to_rle(mask & False))
+    assert empty.visible_box() == amodal

@@ -481,3 +481,39 @@ def test_a_nocs_root_is_a_training_source(exported, tmp_path):
     nocs = batch["coords"] / batch["diagonal"][:, None, None, None] + 0.5
     fg = batch["mask"][:, None].expand_as(nocs)
     assert float(nocs[fg].min()) >= -1e-4 and float(nocs[fg].max()) <= 1 + 1e-4
+
+
+def test_real_model_names_with_a_number_glued_to_the_category(tmp_path):
+    # REAL275's train models include "bottle3_scene5_norm" and "mug2_scene3_norm".
+    data = tmp_path / "data"
+    depth = np.zeros((H, W), dtype=np.uint16)
+    meta = "1 1 bottle3_scene5_norm\n2 6 mug2_scene3_norm\n"
+    _write_image(data / "real_train" / "scene_5" / "0000", MASK, COORD, depth, meta)
+    for model in ("bottle3_scene5_norm", "mug2_scene3_norm", "laptop_air_xin_norm"):
+        _cube_obj(data / "obj_models" / "real_train" / f"{model}.obj", (0.04, 0.1, 0.04))
+        (data / "obj_models" / "real_train" / f"{model}.txt").write_text("0.1 0.2 0.1\n")
+    models = SceneDataset(data / "real_train").models
+    categories = {model.name: model.category for model in models.values()}
+    assert categories == {
+        "bottle3_scene5_norm": "bottle",
+        "laptop_air_xin_norm": "laptop",
+        "mug2_scene3_norm": "mug",
+    }
+    bottle = next(m for m in models.values() if m.category == "bottle")
+    assert bottle.symmetry.axis is not None  # the category's continuous symmetry about y
+
+
+def test_evaluation_reads_the_split_that_training_read(tmp_path):
+    from posenet.evaluation.run import _read_split
+
+    depth = np.zeros((H, W), dtype=np.uint16)
+    _write_image(tmp_path / "camera" / "val" / "00000" / "0000", MASK, COORD, depth, "")
+    _write_image(tmp_path / "real" / "real_test" / "scene_1" / "0000", MASK, COORD, depth, "")
+    settings: dict = {}
+    assert _read_split(tmp_path / "camera", "test", None, settings) == "val"  # CAMERA25
+    assert settings == {"split_read": "val"}
+    settings = {}
+    assert _read_split(tmp_path / "camera", "test", "train", settings) == "train"  # as named
+    assert _read_split(tmp_path / "real", "test", None, {}) == "test"
+    with pytest.raises(ValueError, match="data.split: the dataset .* has no split for 'val'"):
+        _read_split(tmp_path / "real", "val", None, {})
