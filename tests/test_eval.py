@@ -232,6 +232,38 @@ def test_results_pickles_score_as_the_nocs_json_path_without_a_dataset(
     assert all(v < 1.0 for v in summaries["dropped"]["exact"].values())
 
 
+def test_checkpoint_estimates_written_as_results_pickles_score_as_their_json(
+    eval_module, datasets, tmp_path
+):
+    from posenet.data import SceneDataset
+    from posenet.evaluation.results_files import read_results, write_nocs_pickles
+
+    images = _images(datasets["nocs"])
+    predictions = {
+        im.image_id: [
+            NocsPrediction(t.class_id, 0.9, t.R, t.box_center + 0.01 * k, t.extents)
+            for k, t in enumerate(im.targets)
+        ][1:]
+        for im in images
+    }
+    json_path = write_nocs_results(tmp_path / "estimates.json", predictions=predictions)
+    models = SceneDataset(datasets["nocs"]).models
+    _, estimates = read_results(json_path, images, models, "test")
+    folder = write_nocs_pickles(tmp_path / "nocs_results", images, estimates, "test")
+    assert sorted(p.name for p in folder.iterdir()) == [
+        f"results_test_{im.index:04d}.pkl" for im in images
+    ]
+    pickled = _evaluate(eval_module, tmp_path / "out_pkl", [f"predictions={folder}"]).metrics
+    reference = _evaluate(
+        eval_module,
+        tmp_path / "out_json",
+        [f"predictions={json_path}", f"data.root={datasets['nocs']}"],
+    ).metrics
+    for mode in ("exact", "legacy"):
+        assert pickled["summary"][mode] == pytest.approx(reference["summary"][mode], abs=1e-9)
+    assert 0.0 < reference["summary"]["exact"]["10deg5cm"] < 1.0  # misses and offsets count
+
+
 def test_a_single_results_pickle_scores_one_in_both_modes_for_ground_truth_predictions(
     eval_module, tmp_path
 ):

@@ -8,7 +8,8 @@
   fits included (they are false positives of their class); or the published per-image results
   pickles (:mod:`posenet.metrics.nocs_pickles`, a ``.pkl`` file or a folder of them), which carry
   their own ground truths: :func:`read_pickled_results` builds the evaluated images from them, so
-  no dataset is needed.
+  no dataset is needed. :func:`write_nocs_pickles` writes a checkpoint's estimates in that format,
+  one ``results_<split>_<index:04d>.pkl`` per image as NOCS writes them.
 
 Reading checks every row against the evaluated images and the dataset's models, and names the
 file and line of a row that does not belong.
@@ -38,7 +39,12 @@ from posenet.metrics.nocs_map import (
     read_nocs_results,
     write_nocs_results,
 )
-from posenet.metrics.nocs_pickles import NOCS_PICKLE_SUFFIX, read_nocs_pickles
+from posenet.metrics.nocs_pickles import (
+    NOCS_PICKLE_SUFFIX,
+    nocs_pickle_record,
+    read_nocs_pickles,
+    write_nocs_pickle,
+)
 
 __all__ = [
     "RESULTS_LEVELS",
@@ -46,6 +52,7 @@ __all__ = [
     "read_pickled_results",
     "read_results",
     "results_level",
+    "write_nocs_pickles",
     "write_results",
 ]
 
@@ -95,6 +102,36 @@ def write_results(
         if e.success
     ]
     return write_bop_results(directory / "predictions.csv", rows)
+
+
+def write_nocs_pickles(
+    directory: str | os.PathLike,
+    images: Sequence[EvaluationImage],
+    estimates: Sequence[PoseEstimate],
+    split: str,
+) -> Path:
+    """Write category-level estimates as the published NOCS results pickles.
+
+    One ``results_<split>_<index:04d>.pkl`` per evaluated image in ``directory`` (created), as
+    NOCS's own evaluation writes them, with the image's ground truths, so that
+    ``eval.py predictions=<directory>`` (or the authors' scripts) score them without the
+    dataset; ``image_path`` is posenet's image id and ``image_id`` the image's index.
+
+    Returns:
+        the directory.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    predictions = nocs_predictions(estimates)
+    for image in images:
+        record = nocs_pickle_record(
+            image.image_id,
+            predictions.get(image.image_id, []),
+            [target.nocs_ground_truth() for target in image.targets],
+            image_id=image.index,
+        )
+        write_nocs_pickle(directory / f"results_{split}_{image.index:04d}.pkl", record)
+    return directory
 
 
 def read_results(

@@ -46,6 +46,7 @@ from posenet.evaluation.results_files import (
     read_pickled_results,
     read_results,
     results_level,
+    write_nocs_pickles,
     write_results,
 )
 from posenet.evaluation.scoring import (
@@ -312,6 +313,12 @@ def _from_checkpoint(cfg: DictConfig, out: Path, settings: dict[str, Any]) -> _E
     settings["predictions_file"] = str(
         write_results(out, level, estimated.images, estimated.estimates)
     )
+    if level == "category":
+        settings["nocs_pickles"] = str(
+            write_nocs_pickles(
+                out / "nocs_results", estimated.images, estimated.estimates, settings["split"]
+            )
+        )
     write_atomic(out / "estimates.json", json.dumps(json_ready(estimated.records)) + "\n")
     timing = timing_summary(estimated.records, estimated.images, str(device))
     return _Estimated(

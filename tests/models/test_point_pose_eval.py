@@ -81,3 +81,13 @@ def test_a_smoke_trained_point_correspondence_model_evaluates_end_to_end(
     # One record per object of the test split, each claimed by its image: the point model's
     # crops carry the mask and points it reads, whether or not its untrained fit succeeds.
     assert len(records) == metrics["summary"]["targets"]
+    # Category level also writes the estimates as NOCS's per-image results pickles, which score
+    # as the checkpoint's own evaluation did.
+    pickles = out / "nocs_results"
+    assert (metrics["settings"].get("nocs_pickles") is not None) == (level == "category")
+    if level == "category":
+        from posenet.metrics.nocs_pickles import read_nocs_pickles
+
+        predictions, ground_truths = read_nocs_pickles(pickles)
+        assert sum(len(g) for g in ground_truths.values()) == metrics["summary"]["targets"]
+        assert sum(len(p) for p in predictions.values()) == len(records)
