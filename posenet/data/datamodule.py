@@ -11,6 +11,8 @@ ratio, the splits it contributes, and optionally how to generate it::
                                     reads its own split, except from NOCS datasets: CAMERA's
                                     test stage reads val (CAMERA25), REAL's val stage nothing
                                     (posenet.data.dataset.default_split)
+        format: nocs                optional: native, nocs or bop; a root of another layout is
+                                    refused (without it the layout is detected)
         generate:                   optional: create the dataset when root is missing
           dataset: {...}            a configs/dataset/*.yaml config of the data engine
           num_scenes: 1000
@@ -48,11 +50,23 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from posenet.data.augmentation import ColorAugmentation
 from posenet.data.crop_dataset import ObjectCropDataset, collate_crops
 
-__all__ = ["CropConcat", "MixtureSampler", "PoseDataModule", "batches_done"]
+__all__ = ["SOURCE_FORMATS", "CropConcat", "MixtureSampler", "PoseDataModule", "batches_done"]
 
 log = logging.getLogger(__name__)
 
 _STAGES = ("train", "val", "test")
+SOURCE_FORMATS = ("native", "nocs", "bop")
+"""The layouts a source's optional ``format`` entry may name (:class:`posenet.data.SceneDataset`
+detects the layout; the entry makes a source refuse a root of another one)."""
+
+
+def _check_format(name: str, source: Mapping[str, Any], layout: str) -> None:
+    expected = source.get("format")
+    if expected is not None and expected != layout:
+        raise ValueError(
+            f"sources.{name}.format: expected a {expected} dataset at {source['root']}, found "
+            f"the {layout} layout"
+        )
 
 
 def batches_done(trainer: pl.Trainer) -> tuple[int, int]:
@@ -234,6 +248,12 @@ class PoseDataModule(pl.LightningDataModule):
             if "root" not in source:
                 raise ValueError(f"sources.{name}: missing key 'root'")
             source.setdefault("ratio", 1.0)
+            layout = source.get("format")
+            if layout is not None and layout not in SOURCE_FORMATS:
+                raise ValueError(
+                    f"sources.{name}.format: expected one of {list(SOURCE_FORMATS)} (or no "
+                    f"entry: the layout is detected), got {layout!r}"
+                )
             named = dict(source.get("splits") or {})
             self._named_splits[name] = set(named)
             source["splits"] = {**{stage: stage for stage in _STAGES}, **named}
@@ -355,6 +375,7 @@ class PoseDataModule(pl.LightningDataModule):
             if split is None or (stage == "train" and float(source["ratio"]) == 0):
                 continue
             scenes = SceneDataset(source["root"], split=split)
+            _check_format(name, source, scenes.layout)
             options = dict(self.crop)
             if stage != "train":
                 # Evaluation crops are never jittered: keep no margin for jitter around them.

@@ -460,11 +460,9 @@ def test_a_nocs_root_is_a_training_source(exported, tmp_path):
     shutil.copytree(root, copy)
     # The released datasets lack a split: REAL has no val, CAMERA no test.
     shutil.rmtree(copy / ("val" if layout == "real" else "test"))
+    crop = {"crop_size": 32, "label_stride": 2, "min_box_size": 4.0, "model_points": 16}
     data = PoseDataModule(
-        {"nocs": {"root": str(copy)}},
-        crop={"crop_size": 32, "label_stride": 2, "min_box_size": 4.0, "model_points": 16},
-        batch_size=4,
-        eval_batch_size=4,
+        {"nocs": {"root": str(copy), "format": "nocs"}}, crop=crop, batch_size=4, eval_batch_size=4
     )
     data.setup("fit")
     data.setup("test")
@@ -481,6 +479,11 @@ def test_a_nocs_root_is_a_training_source(exported, tmp_path):
     nocs = batch["coords"] / batch["diagonal"][:, None, None, None] + 0.5
     fg = batch["mask"][:, None].expand_as(nocs)
     assert float(nocs[fg].min()) >= -1e-4 and float(nocs[fg].max()) <= 1 + 1e-4
+    # A source's optional format entry refuses a root of another layout, and unknown names.
+    with pytest.raises(ValueError, match="sources.nocs.format: expected a bop dataset at"):
+        PoseDataModule({"nocs": {"root": str(copy), "format": "bop"}}, crop=crop).setup("fit")
+    with pytest.raises(ValueError, match="sources.nocs.format: expected one of"):
+        PoseDataModule({"nocs": {"root": str(copy), "format": "camera"}}, crop=crop)
 
 
 def test_real_model_names_with_a_number_glued_to_the_category(tmp_path):
