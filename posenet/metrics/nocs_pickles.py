@@ -57,20 +57,9 @@ _PROTOCOL = 4
 
 
 def load_nocs_pickle(path: str | os.PathLike) -> Any:
-    """Unpickle ``path`` admitting only NumPy arrays, dtypes, scalars and plain containers
-    (:func:`posenet.safe_pickle.load_numpy_pickle`).
-
-    Args:
-        path: a pickle file.
-
-    Returns:
-        the unpickled object.
-
-    Raises:
-        NocsResultsError: (a ValueError) a missing or unreadable file, a corrupt pickle, or a
-            pickle naming any other class or function (the message names the file and it;
-            nothing of it has run).
-    """
+    """A results pickle through :func:`posenet.safe_pickle.load_numpy_pickle` (NumPy arrays,
+    dtypes, scalars and plain containers only); a missing, unreadable, corrupt or refused file
+    raises :class:`NocsResultsError` (a ValueError) naming ``predictions`` and the file."""
     path = Path(path)
     if not path.is_file():
         raise NocsResultsError(f"predictions: no results pickle at {path}")
