@@ -73,7 +73,7 @@ from posenet.data.scene_format import read_scene_meta, scene_dir
 from posenet.geometry.camera import depth_to_point_map
 from posenet.geometry.symmetry import Symmetry
 
-__all__ = ["CLASS_KEYS", "DETECTION_IDS", "ObjectCropDataset", "collate_crops"]
+__all__ = ["CLASS_KEYS", "DETECTION_IDS", "ObjectCropDataset", "class_index", "collate_crops"]
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +99,39 @@ class _Region:
 
 def _seeded_rng(seed: int, *keys: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), *map(int, keys)]))
+
+
+def class_index(
+    classes: str, obj_id: int | None, category: str | None, object_ids: Sequence[int] | None
+) -> int:
+    """The model class of an object under a class mapping, as checkpoints record it
+    (:meth:`posenet.data.datamodule.PoseDataModule.class_mapping`).
+
+    Args:
+        classes: ``"category"``: the class is the object's NOCS category id - 1; ``"object"``:
+            the position of its obj_id in ``object_ids``.
+        obj_id: the object's model id.
+        category: its NOCS category name, or None.
+        object_ids: for ``"object"``, the obj_id of each class.
+
+    Raises:
+        ValueError: an object without a (known) category under ``"category"``, or an obj_id
+            without a class under ``"object"``.
+
+    Example:
+        >>> class_index("category", 3, "mug", None), class_index("object", 7, None, [2, 7])
+        (5, 1)
+    """
+    if classes == "category":
+        if category is None:
+            raise ValueError(
+                f"classes: 'category' needs objects with a category, got obj_id {obj_id}"
+            )
+        return category_id(category) - 1
+    known = list(object_ids or ())
+    if obj_id is None or int(obj_id) not in known:
+        raise ValueError(f"object_ids: obj_id {obj_id} has no class; known obj_ids {known}")
+    return known.index(int(obj_id))
 
 
 class ObjectCropDataset(Dataset):
@@ -255,19 +288,7 @@ class ObjectCropDataset(Dataset):
         return len(self.index)
 
     def _class_index(self, obj: dict) -> int:
-        if self.classes == "category":
-            if obj.get("category") is None:
-                raise ValueError(
-                    "classes: 'category' needs objects with a category, "
-                    f"got obj_id {obj.get('obj_id')}"
-                )
-            return category_id(obj["category"]) - 1
-        obj_id = int(obj["obj_id"])
-        if obj_id not in self.object_ids:
-            raise ValueError(
-                f"object_ids: obj_id {obj_id} has no class; known obj_ids {self.object_ids}"
-            )
-        return self.object_ids.index(obj_id)
+        return class_index(self.classes, obj.get("obj_id"), obj.get("category"), self.object_ids)
 
     def _region_sizes(self, nominal: CropBox, bbox: Sequence[float]) -> tuple[CropBox, int, int]:
         _, _, w, h = bbox
@@ -480,7 +501,7 @@ class ObjectCropDataset(Dataset):
                     f"detection {detection.index}: category_id {detection.category_id} is no "
                     f"NOCS category id ({sorted(CATEGORIES)})"
                 )
-            class_index = detection.category_id - 1
+            index = class_index(self.classes, None, CATEGORIES[detection.category_id], None)
             obj_id, symmetry = 0, Symmetry.none()
             center = extents = torch.full((3,), nan)
             diagonal = torch.tensor(nan)
@@ -493,7 +514,7 @@ class ObjectCropDataset(Dataset):
                     f"detection {detection.index}: category_id {obj_id} names no model of the "
                     f"dataset; known obj_ids {sorted(self.models)}"
                 )
-            class_index = self._class_index({"obj_id": obj_id, "category": model.category})
+            index = self._class_index({"obj_id": obj_id, "category": model.category})
             symmetry = model.symmetry
             center = torch.as_tensor(model.center, dtype=f32)
             extents = torch.as_tensor(model.extents, dtype=f32)
@@ -504,7 +525,7 @@ class ObjectCropDataset(Dataset):
             "R": torch.full((3, 3), nan),
             "t": torch.full((3,), nan),
             "K": torch.as_tensor(K, dtype=f32),
-            "class_index": torch.tensor(class_index, dtype=torch.int64),
+            "class_index": torch.tensor(index, dtype=torch.int64),
             "center": center.to(f32),
             "extents": extents.to(f32),
             "diagonal": diagonal.to(f32),

@@ -29,8 +29,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from posenet.assets.categories import CATEGORIES, CATEGORY_IDS
+from posenet.assets.categories import CATEGORIES
 from posenet.data.bop_detections import Detection, read_bop_detections
+from posenet.data.crop_dataset import class_index
 
 __all__ = [
     "GROUND_TRUTH_CROPS",
@@ -123,25 +124,19 @@ def _check_class(
                 f"category_id {cid} is no NOCS class id; category level expects "
                 f"{', '.join(f'{k} {v}' for k, v in CATEGORIES.items())}"
             )
-        class_index = cid - 1
+        index = class_index(classes, None, CATEGORIES[cid], object_ids)
     else:
         if cid not in models:
             return f"category_id {cid} is no obj_id of the dataset; known {sorted(models)}"
-        if classes == "object":
-            known = sorted(object_ids or ())
-            if cid not in known:
+        try:
+            index = class_index(classes, cid, getattr(models[cid], "category", None), object_ids)
+        except ValueError:
+            if classes == "object":
+                known = list(object_ids or ())
                 return f"the checkpoint has no class for obj_id {cid}; its obj_ids are {known}"
-            class_index = known.index(cid)
-        else:
-            category = getattr(models[cid], "category", None)
-            if category not in CATEGORY_IDS:
-                return (
-                    f"obj_id {cid} has no NOCS category, and the checkpoint's classes are "
-                    "categories"
-                )
-            class_index = CATEGORY_IDS[category] - 1
-    if num_classes is not None and class_index >= num_classes:
-        return f"category_id {cid} is class {class_index}; the model has {num_classes} classes"
+            return f"obj_id {cid} has no NOCS category, and the checkpoint's classes are categories"
+    if num_classes is not None and index >= num_classes:
+        return f"category_id {cid} is class {index}; the model has {num_classes} classes"
     return None
 
 
