@@ -199,7 +199,9 @@ def estimate_images(
             rgb[index] = item["rgb"]
         if detections is not None:
             found = detections.for_image(item)
-            kept = [d for d in found if max(d.visible_box()[2:]) >= crops.min_box_size]
+            # Decoding a segmentation is the costly part of a visible box: once per detection.
+            sides = {id(d): d.visible_box()[2:] for d in found}
+            kept = [d for d in found if max(sides[id(d)]) >= crops.min_box_size]
             try:
                 items = crops.detection_crops(
                     item, index, kept, "category" if level == "category" else "object"
@@ -213,7 +215,7 @@ def estimate_images(
                 if result is None:
                     result = PoseEstimate.failure(
                         "the detection's visible box ({:g} x {:g} px) is smaller than "
-                        "min_box_size {:g}".format(*detection.visible_box()[2:], crops.min_box_size)
+                        "min_box_size {:g}".format(*sides[id(detection)], crops.min_box_size)
                     )
                 # The detector's confidence ranks the estimate, as NOCS's pred_scores.
                 result = replace(result, score=detection.score)
