@@ -242,8 +242,6 @@ class PoseDataModule(pl.LightningDataModule):
         if not sources:
             raise ValueError("sources: expected at least one dataset source, got none")
         self.sources = {str(name): dict(source) for name, source in sources.items()}
-        # The stages each source names a split for; the others follow default_split.
-        self._named_splits: dict[str, set[str]] = {}
         for name, source in self.sources.items():
             if "root" not in source:
                 raise ValueError(f"sources.{name}: missing key 'root'")
@@ -254,9 +252,8 @@ class PoseDataModule(pl.LightningDataModule):
                     f"sources.{name}.format: expected one of {list(SOURCE_FORMATS)} (or no "
                     f"entry: the layout is detected), got {layout!r}"
                 )
-            named = dict(source.get("splits") or {})
-            self._named_splits[name] = set(named)
-            source["splits"] = {**{stage: stage for stage in _STAGES}, **named}
+            # The stages a source names a split for; the others follow default_split.
+            source["splits"] = dict(source.get("splits") or {})
         self.crop = dict(crop or {})
         self.augmentation = ColorAugmentation(**augmentation) if augmentation is not None else None
         self.classes = classes
@@ -349,7 +346,7 @@ class PoseDataModule(pl.LightningDataModule):
     def _split(self, name: str, stage: str) -> str | None:
         """The split that source ``name`` contributes to ``stage`` (None: none)."""
         source = self.sources[name]
-        if stage in self._named_splits[name]:
+        if stage in source["splits"]:
             return source["splits"][stage]
         from posenet.data.dataset import default_split
 
